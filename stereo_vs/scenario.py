@@ -1,0 +1,349 @@
+"""The scenario: one dataclass tree that fully determines a run (seed included).
+
+Loaded from YAML with :func:`pydrake.common.yaml.yaml_load_typed`, so an unknown key is an
+error. Loading is layered: the schema's defaults, then the file, then ``--set dotted.key=value``
+overrides (each one a YAML snippet merged on top), then :func:`validate`.
+
+Units are SI unless a field's comment says otherwise; angles in YAML are in degrees and say so
+in their names (``*_deg``).
+"""
+
+
+import dataclasses
+import math
+from dataclasses import field
+from pathlib import Path
+
+from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
+
+SCENARIO_DIR = Path(__file__).resolve().parent.parent / "diagrams"
+
+CAMERA_KINDS = ("pinhole", "rendered")
+TARGET_KINDS = ("static", "circle", "waypoints", "random_path")
+
+
+class ScenarioError(ValueError):
+    """A scenario that cannot be built: unknown name, bad key, out-of-range value."""
+
+
+def _vec(*values):
+    return field(default_factory=lambda: list(values))
+
+
+@dataclasses.dataclass
+class IntrinsicsConfig:
+    """A pinhole camera's intrinsics [px] and radial distortion (OpenCV k1, k2)."""
+
+    fx: float = 600.0
+    fy: float = 600.0
+    cx: float = 320.0
+    cy: float = 240.0
+    width: int = 640
+    height: int = 480
+    k1: float = 0.0
+    k2: float = 0.0
+
+
+@dataclasses.dataclass
+class RigPoseConfig:
+    """The left camera's pose in the world from ``time_s`` on.
+
+    The camera sits at ``position`` [m] and looks at ``look_at`` [m] (optical axis +z, image
+    x right, y down), rolled by ``roll_deg`` about the optical axis. Between two keyframes the
+    pose moves linearly (position) and by slerp (orientation) over ``transition_s``.
+    """
+
+    time_s: float = 0.0
+    position: list[float] = _vec(1.6, -1.9, 1.1)
+    look_at: list[float] = _vec(0.0, -0.6, 0.6)
+    roll_deg: float = 0.0
+    transition_s: float = 0.0
+
+
+@dataclasses.dataclass
+class CamerasConfig:
+    """The TRUE stereo rig and its simulation (what the world does, not what the robot knows)."""
+
+    kind: str = "pinhole"  # one of CAMERA_KINDS
+    period_s: float = 0.030
+    latency_s: float = 0.0
+    pixel_noise_std_px: float = 0.3
+    dropout_probability: float = 0.0
+    left: IntrinsicsConfig = field(default_factory=IntrinsicsConfig)
+    right: IntrinsicsConfig = field(default_factory=IntrinsicsConfig)
+    # The right camera in the left camera's frame: p_Cr = R_CrCl p_Cl + p_CrCl. A baseline of
+    # 0.3 m along the left camera's +x means p_ClCr = (0.3, 0, 0), i.e. p_CrCl = (-0.3, 0, 0).
+    baseline_m: float = 0.3
+    vergence_deg: float = 0.0  # each camera toed in by this angle (about its y axis)
+    rig_poses: list[RigPoseConfig] = field(default_factory=lambda: [RigPoseConfig()])
+
+
+@dataclasses.dataclass
+class CircleConfig:
+    """Section III-F: X_d = center + radius (sin wt, cos wt, 0) [m, world]."""
+
+    center: list[float] = _vec(0.0, -0.8, 0.5)
+    radius: float = 0.2
+    omega: float = 10.0  # [rad/s]
+    ramp_s: float = 1.0  # omega ramps smoothly from 0 over this time (0: the paper's step)
+
+
+@dataclasses.dataclass
+class WaypointConfig:
+    time_s: float = 0.0
+    position: list[float] = _vec(0.0, -0.8, 0.5)
+
+
+@dataclasses.dataclass
+class RandomPathConfig:
+    """A smooth seeded random path: a sum of sinusoids per axis around ``center``."""
+
+    center: list[float] = _vec(0.0, -0.8, 0.5)
+    amplitude: list[float] = _vec(0.15, 0.1, 0.1)
+    max_frequency_hz: float = 0.3
+    components: int = 3
+
+
+@dataclasses.dataclass
+class TargetConfig:
+    kind: str = "circle"  # one of TARGET_KINDS
+    start_time_s: float = 0.0  # the target sits at its t=0 position until then
+    static_position: list[float] = _vec(0.0, -0.8, 0.5)
+    circle: CircleConfig = field(default_factory=CircleConfig)
+    waypoints: list[WaypointConfig] = field(default_factory=list)
+    random_path: RandomPathConfig = field(default_factory=RandomPathConfig)
+    cube_size_m: float = 0.05
+    # Times [s] at which the target is hidden from both cameras: pairs [start, end].
+    occlusions: list[list[float]] = field(default_factory=list)
+
+
+@dataclasses.dataclass
+class RobotConfig:
+    """The TRUE robot in the simulator."""
+
+    base_position: list[float] = _vec(0.0, 0.0, 0.0)  # X_WB translation [m]
+    base_yaw_deg: float = 0.0
+    q_initial_deg: list[float] = _vec(-90.0, 30.0, 90.0, 0.0, -30.0, 0.0)
+    time_step: float = 1e-3  # plant step [s]; 0 = continuous
+    coulomb_friction: bool = True
+    torque_limits_lifted: bool = False  # True: no actuator limit (the paper's circle)
+
+
+@dataclasses.dataclass
+class VirtualCameraConfig:
+    """The user-defined virtual composite camera (eqs. 3-8, theta = 0).
+
+    ``auto = True`` proposes lambda, o, f*beta and the principal point from ``workspace_box``
+    (in O_V); otherwise the explicit values are used. Either way the design is checked against
+    the box at construction and an unsafe one is refused.
+    """
+
+    auto: bool = True
+    workspace_min_V: list[float] = _vec(-0.6, -0.6, 1.0)
+    workspace_max_V: list[float] = _vec(0.6, 0.6, 3.2)
+    R_VCl_rpy_deg: list[float] = _vec(0.0, 0.0, 0.0)
+    lam: float = 2.0
+    o11: float = 0.0
+    o21: float = 0.0
+    o22: float = 2.0
+    fb: float = 600.0
+    cx: float = 320.0
+    cy: float = 240.0
+
+
+@dataclasses.dataclass
+class KnowledgeConfig:
+    """What the controller believes, as explicit errors against the truth."""
+
+    focal_error_fraction: float = 0.05  # estimated fx, fy = true * (1 + this)
+    principal_point_offset_px: list[float] = _vec(5.0, 5.0)
+    baseline_error_fraction: float = 0.0
+    prior_rotation_error_deg: float = 10.0  # prior R_ClB = true rotated by this angle
+    prior_rotation_axis: list[float] = _vec(1.0, 1.0, 0.0)
+    mass_scale: float = 1.3  # nominal model masses = true * this (Theta_hat(0))
+
+
+@dataclasses.dataclass
+class GainsConfig:
+    """Eqs. 20-27 gains (diagonal matrices given by their diagonals)."""
+
+    Kp: list[float] = _vec(12.0, 12.0, 12.0)  # [1/s]
+    K1: list[float] = _vec(4.0, 4.0, 4.0)
+    K2: list[float] = _vec(2.0, 2.0, 2.0)  # [px/s^2]
+    kappa: float = 20.0  # [1/s]
+    mu: float = 0.05  # [s/px], tanh(mu S) replaces sign(S)
+    Kd: list[float] = _vec(400.0, 400.0, 120.0)  # [N m s/rad]
+    Gamma: float = 0.02  # adaptation gain (scalar times identity)
+    adapt: bool = True
+    hold_damping: list[float] = _vec(60.0, 60.0, 20.0)  # [N m s/rad]
+    wrist_Kp: list[float] = _vec(300.0, 200.0, 60.0)
+    wrist_Ki: list[float] = _vec(50.0, 50.0, 10.0)
+    wrist_Kd: list[float] = _vec(20.0, 10.0, 3.0)
+
+
+@dataclasses.dataclass
+class EstimationConfig:
+    ekf_q_jerk: float = 50.0  # white-jerk spectral density [m^2/s^5]
+    ekf_pixel_std_px: float = 0.5
+    ekf_gate_probability: float = 0.999
+    orientation_window: int = 60  # pairs in the Kabsch window
+    orientation_min_spread_m: float = 0.02
+    orientation_residual_jump_m: float = 0.03
+    orientation_jumps_to_restart: int = 3
+
+
+@dataclasses.dataclass
+class SupervisorConfig:
+    target_lost_after_s: float = 0.15
+    marker_lost_after_s: float = 0.3
+
+
+@dataclasses.dataclass
+class ControllerConfig:
+    period_s: float = 1e-3
+    q_wrist_deg: list[float] = _vec(0.0, -30.0, 0.0)  # joints 4-6 held here
+    knowledge: KnowledgeConfig = field(default_factory=KnowledgeConfig)
+    virtual_camera: VirtualCameraConfig = field(default_factory=VirtualCameraConfig)
+    gains: GainsConfig = field(default_factory=GainsConfig)
+    estimation: EstimationConfig = field(default_factory=EstimationConfig)
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+
+
+@dataclasses.dataclass
+class EvaluationConfig:
+    """How metrics.json is computed (see docs/metrics.md)."""
+
+    window_s: float = 2.0  # steady-state window: the last window_s of the run
+    perturbation_times_s: list[float] = field(default_factory=list)
+    converged_task_error_mm: float = 10.0  # converged: steady RMS task error below this
+
+
+@dataclasses.dataclass
+class Scenario:
+    name: str = "defaults"
+    description: str = "Every field at its default: must always build and run."
+    seed: int = 0
+    duration_s: float = 3.0
+    log_period_s: float = 0.01
+    robot: RobotConfig = field(default_factory=RobotConfig)
+    target: TargetConfig = field(default_factory=TargetConfig)
+    cameras: CamerasConfig = field(default_factory=CamerasConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    evaluation: EvaluationConfig = field(default_factory=EvaluationConfig)
+
+
+def _require(condition: bool, message: str) -> None:
+    if not condition:
+        raise ScenarioError(message)
+
+
+def _require_len(values, n: int, name: str) -> None:
+    _require(len(values) == n, f"{name} needs {n} values, got {len(values)}")
+    _require(all(math.isfinite(float(v)) for v in values), f"{name} has a non-finite value")
+
+
+def validate(s: Scenario) -> Scenario:
+    """Checks what the YAML schema cannot: choices, sizes, ranges. Returns ``s``."""
+    _require(s.duration_s > 0, "duration_s must be positive")
+    _require(s.log_period_s > 0, "log_period_s must be positive")
+    _require(s.cameras.kind in CAMERA_KINDS, f"cameras.kind must be one of {CAMERA_KINDS}")
+    _require(s.target.kind in TARGET_KINDS, f"target.kind must be one of {TARGET_KINDS}")
+    _require(s.cameras.period_s > 0, "cameras.period_s must be positive")
+    _require(
+        0 <= s.cameras.latency_s < s.cameras.period_s,
+        "cameras.latency_s must be in [0, cameras.period_s)",
+    )
+    _require(0 <= s.cameras.dropout_probability < 1, "cameras.dropout_probability in [0, 1)")
+    _require(s.cameras.pixel_noise_std_px >= 0, "cameras.pixel_noise_std_px must be >= 0")
+    _require(len(s.cameras.rig_poses) >= 1, "cameras.rig_poses needs at least one pose")
+    times = [p.time_s for p in s.cameras.rig_poses]
+    _require(times == sorted(times), "cameras.rig_poses must be sorted by time_s")
+    for k, pose in enumerate(s.cameras.rig_poses):
+        _require_len(pose.position, 3, f"cameras.rig_poses[{k}].position")
+        _require_len(pose.look_at, 3, f"cameras.rig_poses[{k}].look_at")
+        _require(pose.transition_s >= 0, f"cameras.rig_poses[{k}].transition_s must be >= 0")
+    _require_len(s.robot.base_position, 3, "robot.base_position")
+    _require_len(s.robot.q_initial_deg, 6, "robot.q_initial_deg")
+    _require(s.robot.time_step >= 0, "robot.time_step must be >= 0")
+    _require_len(s.target.static_position, 3, "target.static_position")
+    _require_len(s.target.circle.center, 3, "target.circle.center")
+    _require(s.target.circle.radius >= 0, "target.circle.radius must be >= 0")
+    if s.target.kind == "waypoints":
+        _require(len(s.target.waypoints) >= 1, "target.waypoints needs at least one waypoint")
+        wt = [w.time_s for w in s.target.waypoints]
+        _require(wt == sorted(wt), "target.waypoints must be sorted by time_s")
+    for k, occ in enumerate(s.target.occlusions):
+        _require(len(occ) == 2 and occ[0] < occ[1], f"target.occlusions[{k}] must be [start, end]")
+    c = s.controller
+    _require(c.period_s > 0, "controller.period_s must be positive")
+    _require_len(c.q_wrist_deg, 3, "controller.q_wrist_deg")
+    _require(c.knowledge.mass_scale > 0, "controller.knowledge.mass_scale must be positive")
+    _require_len(c.knowledge.principal_point_offset_px, 2, "knowledge.principal_point_offset_px")
+    _require_len(c.knowledge.prior_rotation_axis, 3, "knowledge.prior_rotation_axis")
+    g = c.gains
+    for name in ("Kp", "K1", "K2", "Kd", "hold_damping", "wrist_Kp", "wrist_Ki", "wrist_Kd"):
+        values = getattr(g, name)
+        _require_len(values, 3, f"controller.gains.{name}")
+        _require(all(v >= 0 for v in values), f"controller.gains.{name} must be >= 0")
+    _require(g.Gamma >= 0 and g.kappa > 0 and g.mu > 0, "gains Gamma >= 0, kappa > 0, mu > 0")
+    _require(s.evaluation.window_s > 0, "evaluation.window_s must be positive")
+    return s
+
+
+def _override_snippet(dotted: str) -> str:
+    """``a.b.c=value`` -> the YAML text ``{a: {b: {c: value}}}``."""
+    if "=" not in dotted:
+        raise ScenarioError(f"override {dotted!r} must look like dotted.key=value")
+    key, value = dotted.split("=", 1)
+    parts = [p for p in key.strip().split(".") if p]
+    if not parts:
+        raise ScenarioError(f"override {dotted!r} has an empty key")
+    text = value.strip() or "''"
+    for part in reversed(parts):
+        text = f"{{{part}: {text}}}"
+    return text
+
+
+def scenario_path(name_or_path: str) -> Path:
+    """A bundled scenario name (``tx90_circle``) or a path to a YAML file."""
+    path = Path(name_or_path)
+    if path.suffix in (".yaml", ".yml") and path.exists():
+        return path
+    bundled = SCENARIO_DIR / f"{name_or_path}.yaml"
+    if bundled.exists():
+        return bundled
+    known = ", ".join(sorted(p.stem for p in SCENARIO_DIR.glob("*.yaml")))
+    raise ScenarioError(f"no scenario {name_or_path!r}; bundled scenarios: {known}")
+
+
+def load_scenario(name_or_path: str | None = None, overrides: list[str] | tuple = ()) -> Scenario:
+    """Schema defaults <- file (if given) <- each override, then :func:`validate`."""
+    scenario = Scenario()
+    try:
+        if name_or_path is not None:
+            scenario = yaml_load_typed(
+                schema=Scenario, filename=str(scenario_path(name_or_path)), defaults=scenario
+            )
+        for item in overrides:
+            scenario = yaml_load_typed(
+                schema=Scenario, data=_override_snippet(item), defaults=scenario
+            )
+    except ScenarioError:
+        raise
+    except (RuntimeError, TypeError, ValueError) as e:
+        raise ScenarioError(f"invalid scenario {name_or_path or ''}: {e}") from e
+    return validate(scenario)
+
+
+def dump_scenario(scenario: Scenario) -> str:
+    """The scenario as YAML text (written next to every run's outputs)."""
+    return yaml_dump_typed(scenario)
+
+
+def bundled_scenarios() -> list[tuple[str, str]]:
+    """(name, first line of description) for each YAML in ``diagrams/``."""
+    out = []
+    for path in sorted(SCENARIO_DIR.glob("*.yaml")):
+        s = load_scenario(str(path))
+        out.append((path.stem, s.description.strip().splitlines()[0] if s.description else ""))
+    return out

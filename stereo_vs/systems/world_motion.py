@@ -1,0 +1,192 @@
+"""Sources that move the simulated world: the target cube and the stereo rig.
+
+Both register their own geometry with SceneGraph (so Meshcat and the rendered cameras see them)
+and are pure functions of time: no state.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import (
+    Box,
+    FramePoseVector,
+    GeometryFrame,
+    GeometryInstance,
+    MakePhongIllustrationProperties,
+    PerceptionProperties,
+    RenderLabel,
+    Rgba,
+)
+from pydrake.math import RigidTransform, RotationMatrix
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from stereo_vs import trajectories
+
+
+def _register_box(scene_graph, source_id, frame_id, name, size, rgba, X_FG=None, label=None):
+    geometry_id = scene_graph.RegisterGeometry(
+        source_id,
+        frame_id,
+        GeometryInstance(X_FG or RigidTransform(), Box(*size), name),
+    )
+    scene_graph.AssignRole(source_id, geometry_id, MakePhongIllustrationProperties(rgba))
+    perception = PerceptionProperties()
+    perception.AddProperty("phong", "diffuse", Rgba(*rgba))
+    perception.AddProperty("label", "id", RenderLabel(label if label is not None else 100))
+    scene_graph.AssignRole(source_id, geometry_id, perception)
+    return geometry_id
+
+
+class TargetMotion(LeafSystem):
+    """The person's green cube, moved kinematically along the scenario's path.
+
+    .. pydrake_system::
+
+        name: TargetMotion
+        output_ports:
+        - p_W_target
+        - p_W_target_visible
+        - geometry_pose
+
+    ``p_W_target`` [m] is the truth (for metrics). ``p_W_target_visible`` is the same point, or
+    NaN while the target is occluded (the cameras turn a NaN point into an invalid
+    measurement: that is how occlusions reach the pinhole cameras).
+    """
+
+    def __init__(self, scene_graph, target_config, seed=0):
+        super().__init__()
+        self._config = target_config
+        kind = target_config.kind
+        self._kind = kind
+        if kind == "random_path":
+            rp = target_config.random_path
+            self._freq, self._phase = trajectories.random_path_coefficients(
+                seed, rp.components, rp.max_frequency_hz
+            )
+        if kind == "waypoints":
+            self._wp_t = [w.time_s for w in target_config.waypoints]
+            self._wp_p = [w.position for w in target_config.waypoints]
+        self._occlusions = [tuple(o) for o in target_config.occlusions]
+        self.DeclareVectorOutputPort("p_W_target", 3, self._calc_position)
+        self.DeclareVectorOutputPort("p_W_target_visible", 3, self._calc_visible)
+        self._source_id = None
+        if scene_graph is not None:
+            self._source_id = scene_graph.RegisterSource("target_motion")
+            self._frame_id = scene_graph.RegisterFrame(self._source_id, GeometryFrame("target"))
+            s = target_config.cube_size_m
+            _register_box(
+                scene_graph, self._source_id, self._frame_id, "target_cube", (s, s, s),
+                (0.1, 0.8, 0.1, 1.0), label=1,
+            )
+            self.DeclareAbstractOutputPort(
+                "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc_pose
+            )
+
+    def source_id(self):
+        return self._source_id
+
+    def position(self, t: float) -> np.ndarray:
+        """The target's world position [m] at time t."""
+        c = self._config
+        tau = max(0.0, t - c.start_time_s)
+        if self._kind == "static":
+            return np.asarray(c.static_position, float)
+        if self._kind == "circle":
+            p, _, _ = trajectories.circle(
+                tau, c.circle.center, c.circle.radius, c.circle.omega, c.circle.ramp_s
+            )
+            return p
+        if self._kind == "waypoints":
+            return trajectories.waypoints(t, self._wp_t, self._wp_p)
+        rp = c.random_path
+        return trajectories.random_path(tau, rp.center, rp.amplitude, self._freq, self._phase)
+
+    def occluded(self, t: float) -> bool:
+        return any(start <= t < end for start, end in self._occlusions)
+
+    def _calc_position(self, context, output: BasicVector):
+        output.SetFromVector(self.position(context.get_time()))
+
+    def _calc_visible(self, context, output: BasicVector):
+        t = context.get_time()
+        output.SetFromVector(np.full(3, np.nan) if self.occluded(t) else self.position(t))
+
+    def _calc_pose(self, context, output):
+        poses = output.get_mutable_value()
+        poses.clear()
+        poses.set_value(self._frame_id, RigidTransform(self.position(context.get_time())))
+
+
+def rig_keyframes(cameras_config):
+    """The scenario's rig poses as (time_s, R_WCl, p_WCl, transition_s) tuples."""
+    out = []
+    for pose in cameras_config.rig_poses:
+        R = trajectories.look_at_rotation(pose.position, pose.look_at, pose.roll_deg)
+        out.append((pose.time_s, R, np.asarray(pose.position, float), pose.transition_s))
+    return out
+
+
+class RigMotion(LeafSystem):
+    """The stereo rig's pose schedule: X_WCl (the left camera in the world) over time.
+
+    .. pydrake_system::
+
+        name: RigMotion
+        output_ports:
+        - X_WCl
+        - X_WCl_vector
+        - geometry_pose
+
+    ``X_WCl`` is an abstract RigidTransform; ``X_WCl_vector`` is [R_WCl row-major (9),
+    p_WCl (3)] for logging. The rig's two camera bodies are SceneGraph geometry on one frame
+    at Cl, so rendered cameras can be attached to it.
+    """
+
+    def __init__(self, scene_graph, cameras_config, p_ClCr):
+        super().__init__()
+        self._keyframes = rig_keyframes(cameras_config)
+        self.DeclareAbstractOutputPort(
+            "X_WCl", lambda: AbstractValue.Make(RigidTransform()), self._calc_X_WCl
+        )
+        self.DeclareVectorOutputPort("X_WCl_vector", 12, self._calc_vector)
+        self._source_id = None
+        self._frame_id = None
+        if scene_graph is not None:
+            self._source_id = scene_graph.RegisterSource("stereo_rig")
+            self._frame_id = scene_graph.RegisterFrame(self._source_id, GeometryFrame("rig_Cl"))
+            grey = (0.2, 0.2, 0.25, 1.0)
+            for name, p in (("camera_left", np.zeros(3)), ("camera_right", np.asarray(p_ClCr))):
+                # The body sits behind the optical centre so it never occludes its own view.
+                X = RigidTransform(np.asarray(p, float) + [0.0, 0.0, -0.05])
+                _register_box(scene_graph, self._source_id, self._frame_id, name,
+                              (0.08, 0.05, 0.08), grey, X_FG=X, label=2)
+            mid = RigidTransform(0.5 * np.asarray(p_ClCr, float) + [0.0, 0.0, -0.06])
+            _register_box(scene_graph, self._source_id, self._frame_id, "rig_bar",
+                          (np.linalg.norm(p_ClCr) + 0.1, 0.02, 0.02), grey, X_FG=mid, label=2)
+            self.DeclareAbstractOutputPort(
+                "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc_pose
+            )
+
+    def source_id(self):
+        return self._source_id
+
+    def frame_id(self):
+        return self._frame_id
+
+    def pose(self, t: float) -> RigidTransform:
+        R, p = trajectories.rig_pose(t, self._keyframes)
+        return RigidTransform(RotationMatrix(R), p)
+
+    def _calc_X_WCl(self, context, output):
+        output.set_value(self.pose(context.get_time()))
+
+    def _calc_vector(self, context, output):
+        X = self.pose(context.get_time())
+        output.SetFromVector(np.concatenate([X.rotation().matrix().ravel(), X.translation()]))
+
+    def _calc_pose(self, context, output):
+        poses = output.get_mutable_value()
+        poses.clear()
+        poses.set_value(self._frame_id, self.pose(context.get_time()))
+
