@@ -189,35 +189,35 @@ def project_points(
     return pixels, valid
 
 
-def undistort_pixels(intrinsics: PinholeIntrinsics, pixels, max_iterations: int = 60) -> np.ndarray:
+def undistort_pixels_checked(
+    intrinsics: PinholeIntrinsics, pixels, max_iterations: int = 60
+) -> tuple[np.ndarray, np.ndarray]:
     """Inverts the radial model: distorted pixels -> ideal pinhole pixels [px], batched.
 
     Solves ``r_d = r (1 + k1 r^2 + k2 r^4)`` for the undistorted normalised radius ``r`` by
     Newton steps safeguarded by bisection on ``[0, fold radius)``, then rescales the point.
-    Exactly the identity when ``k1 = k2 = 0``. Raises ValueError on non-finite pixels or on
-    pixels beyond the model's largest distorted radius (they have no inverse).
+    Returns ``(ideal_pixels, valid)``; rows with non-finite pixels or beyond the model's largest
+    distorted radius (no inverse) are invalid and get pixels 0. Exactly the identity on valid
+    rows when ``k1 = k2 = 0``.
     """
     uv, single = as_point_batch(pixels, 2, "pixels")
-    if not np.all(np.isfinite(uv)):
-        raise ValueError("undistort_pixels: pixels must be finite")
+    valid = np.all(np.isfinite(uv), axis=1)
+    out = np.zeros_like(uv)
     if intrinsics.k1 == 0.0 and intrinsics.k2 == 0.0:
-        out = uv.copy()
-        return out[0] if single else out
+        out[valid] = uv[valid]
+        return (out[0], valid[0]) if single else (out, valid)
     xy_d = np.column_stack(
         [(uv[:, 0] - intrinsics.cx) / intrinsics.fx, (uv[:, 1] - intrinsics.cy) / intrinsics.fy]
     )
-    r_d = np.hypot(xy_d[:, 0], xy_d[:, 1])
+    r_d = np.where(valid, np.hypot(xy_d[:, 0], xy_d[:, 1]), 0.0)
 
     def distort_radius(r):
         return r * _distortion_factor(intrinsics, r * r)
 
     r_fold = intrinsics.fold_radius()
     if math.isfinite(r_fold):
-        if np.any(r_d >= distort_radius(r_fold)):
-            raise ValueError(
-                "undistort_pixels: pixel beyond the distortion model's largest radius "
-                f"(normalised {distort_radius(r_fold):.4g}); it has no inverse"
-            )
+        valid &= r_d < distort_radius(r_fold)
+        r_d = np.where(valid, r_d, 0.0)
         hi = np.full_like(r_d, r_fold)
     else:  # monotonic everywhere: grow an upper bracket until it covers r_d
         hi = np.maximum(r_d, 1.0)
@@ -229,18 +229,31 @@ def undistort_pixels(intrinsics: PinholeIntrinsics, pixels, max_iterations: int 
         g = distort_radius(r) - r_d
         lo = np.where(g < 0.0, r, lo)
         hi = np.where(g > 0.0, r, hi)
-        slope = 1.0 + 3.0 * intrinsics.k1 * r * r + 5.0 * intrinsics.k2 * r**4
+        slope = 1.0 + 3.0 * intrinsics.k1 * r * r + 5.0 * intrinsics.k2 * (r * r) ** 2
         newton = r - g / slope  # slope > 0 on [0, fold radius)
         r_new = np.where((newton > lo) & (newton < hi), newton, 0.5 * (lo + hi))
-        if np.all(np.abs(r_new - r) <= 1e-15 * np.maximum(r, 1.0)):
-            r = r_new
-            break
+        converged = np.all(np.abs(r_new - r) <= 1e-15 * np.maximum(r, 1.0))
         r = r_new
+        if converged:
+            break
     scale = np.ones_like(r_d)
     nonzero = r_d > 0.0
     scale[nonzero] = r[nonzero] / r_d[nonzero]
-    xy = xy_d * scale[:, None]
-    out = np.column_stack(
+    xy = xy_d[valid] * scale[valid, None]
+    out[valid] = np.column_stack(
         [intrinsics.fx * xy[:, 0] + intrinsics.cx, intrinsics.fy * xy[:, 1] + intrinsics.cy]
     )
-    return out[0] if single else out
+    return (out[0], valid[0]) if single else (out, valid)
+
+
+def undistort_pixels(intrinsics: PinholeIntrinsics, pixels) -> np.ndarray:
+    """:func:`undistort_pixels_checked` that raises ValueError instead of flagging rows."""
+    if not np.all(np.isfinite(np.asarray(pixels, dtype=float))):
+        raise ValueError("undistort_pixels: pixels must be finite")
+    ideal, valid = undistort_pixels_checked(intrinsics, pixels)
+    if not np.all(valid):
+        raise ValueError(
+            "undistort_pixels: pixel beyond the distortion model's largest radius; "
+            "it has no inverse"
+        )
+    return ideal
