@@ -1,0 +1,370 @@
+"""Extended Kalman filter on stereo pixels: the visual state estimator (paper Section V-A).
+
+The paper estimates the visual position every 1 ms and corrects it every 30 ms "with the real
+visual data of both cameras". This module is the math of that filter, in plain NumPy.
+
+Names (paper -> code):
+
+- ``X_Cl`` (position of a marker in the left-camera frame) -> ``x[POSITION]`` [m]; its rate
+  and acceleration -> ``x[VELOCITY]`` [m/s], ``x[ACCELERATION]`` [m/s^2]. ``x`` is (9,).
+- ``p_l``, ``p_r`` (the marker's pixels in each camera) -> the measurement ``z`` [px], the
+  *undistorted* pixels of the cameras used, left first: (2,) or (4,).
+- ``K_l``, ``K_r``, ``R_r^l``, ``t_r^l`` -> the *estimated* ``StereoRig`` (coarse calibration).
+
+Motion models (the prediction step):
+
+- Constant acceleration driven by white jerk of spectral density ``q_jerk`` [m^2/s^5] per axis
+  (Bar-Shalom, Li, Kirubarajan, *Estimation with Applications to Tracking*, Sec. 6.2.3):
+  ``x' = A x + G w`` with ``A = [[0, I, 0], [0, 0, I], [0, 0, 0]]``, ``G = [0; 0; I]``,
+  discretised exactly: :func:`transition`, :func:`process_noise`.
+- With joint encoders (end-effector marker only): the marker's motion between frames is a
+  known input, ``p <- p + R_ClB (p_B(t) - p_B(t - h))``, ``v <- R_ClB v_B(t)``,
+  ``a <- R_ClB (v_B(t) - v_B(t - h)) / h``; the filter then estimates the slowly varying
+  position offset left by the errors of ``R_ClB`` and of the kinematics, a random walk:
+  :func:`predict_with_encoders`.
+
+The correction is the pinhole projection of ``p`` into each camera used
+(:func:`measurement_function`), gated by the chi-square test on the normalised innovation
+squared (NIS) and applied in Joseph form (:func:`update`). Delayed measurements are applied
+at their capture time on a short history of estimates (:func:`apply_at_capture_time`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import NamedTuple
+
+import numpy as np
+
+from stereo_vs.vision.projection import MIN_DEPTH_M, StereoRig
+
+STATE_SIZE = 9
+POSITION = slice(0, 3)
+VELOCITY = slice(3, 6)
+ACCELERATION = slice(6, 9)
+EMPTY_SLOT_TIME = -1e30  # [s] time stamp of a history slot that holds no estimate
+
+_I3 = np.eye(3)
+# Continuous constant-acceleration model x' = A x (+ white jerk on the acceleration).
+_A = np.kron(np.diag([1.0, 1.0], k=1), _I3)
+_A2 = _A @ _A
+
+
+def transition(dt) -> np.ndarray:
+    """``F(dt) = expm(A dt) = I + A dt + A^2 dt^2 / 2`` (exact: A is nilpotent), [-].
+
+    ``dt`` [s] is a scalar (returns (9, 9)) or an (N,) array (returns (N, 9, 9)).
+    """
+    dt = np.asarray(dt, dtype=float)
+    return np.eye(STATE_SIZE) + dt[..., None, None] * _A + 0.5 * (dt**2)[..., None, None] * _A2
+
+
+def process_noise(dt, q_jerk: float) -> np.ndarray:
+    """``Q(dt) = int_0^dt F(s) G q G^T F(s)^T ds`` for white jerk of density ``q_jerk``.
+
+    Per axis ``q [[dt^5/20, dt^4/8, dt^3/6], [dt^4/8, dt^3/3, dt^2/2], [dt^3/6, dt^2/2, dt]]``
+    (units m^2, m^2/s, ...); ``dt`` [s] scalar -> (9, 9), (N,) -> (N, 9, 9).
+    """
+    if not q_jerk >= 0.0:
+        raise ValueError(f"q_jerk must be >= 0; got {q_jerk!r}")
+    t = np.asarray(dt, dtype=float)[..., None, None]
+    per_axis = q_jerk * np.block(
+        [
+            [t**5 / 20.0, t**4 / 8.0, t**3 / 6.0],
+            [t**4 / 8.0, t**3 / 3.0, t**2 / 2.0],
+            [t**3 / 6.0, t**2 / 2.0, t],
+        ]
+    )
+    return np.kron(per_axis, _I3)
+
+
+def symmetrise(P: np.ndarray) -> np.ndarray:
+    """``(P + P^T) / 2`` (over the last two axes)."""
+    return 0.5 * (P + np.swapaxes(P, -1, -2))
+
+
+def predict(x, P, dt: float, q_jerk: float) -> tuple[np.ndarray, np.ndarray]:
+    """Constant-acceleration prediction over ``dt`` [s]: ``x = F x``, ``P = F P F^T + Q``."""
+    F = transition(dt)
+    return F @ x, symmetrise(F @ P @ F.T + process_noise(dt, q_jerk))
+
+
+@dataclasses.dataclass(frozen=True)
+class EncoderModel:
+    """Noise of the encoder-driven prediction (see :func:`predict_with_encoders`).
+
+    Args:
+        position_random_walk: density of the position offset's random walk [m^2/s]; it stands
+            for the error of ``R_ClB`` times the end-effector speed, and of the kinematics.
+        velocity_std: std of the encoder-derived velocity in Cl [m/s].
+        acceleration_std: std of the encoder-derived acceleration in Cl [m/s^2].
+    """
+
+    position_random_walk: float = 1e-4
+    velocity_std: float = 0.02
+    acceleration_std: float = 2.0
+
+    def transition(self, dt) -> np.ndarray:
+        """How an error of the state at ``t`` reaches ``t + dt``: only the position offset
+        survives (velocity and acceleration are re-read from the encoders), [-]."""
+        shape = np.shape(dt) + (STATE_SIZE, STATE_SIZE)
+        Phi = np.zeros(shape)
+        Phi[..., POSITION, POSITION] = _I3
+        return Phi
+
+    def process_noise(self, dt) -> np.ndarray:
+        """``blockdiag(q_rw dt I, velocity_std^2 I, acceleration_std^2 I)``."""
+        dt = np.asarray(dt, dtype=float)
+        Q = np.zeros(dt.shape + (STATE_SIZE, STATE_SIZE))
+        Q[..., POSITION, POSITION] = self.position_random_walk * dt[..., None, None] * _I3
+        Q[..., VELOCITY, VELOCITY] = self.velocity_std**2 * _I3
+        Q[..., ACCELERATION, ACCELERATION] = self.acceleration_std**2 * _I3
+        return Q
+
+
+def predict_with_encoders(
+    x, P, dt: float, delta_p_Cl, v_Cl, a_Cl, model: EncoderModel
+) -> tuple[np.ndarray, np.ndarray]:
+    """Prediction with the end-effector's motion known from the joint encoders.
+
+    ``delta_p_Cl = R_ClB (p_B(t) - p_B(t - dt))`` [m], ``v_Cl = R_ClB v_B(t)`` [m/s],
+    ``a_Cl`` [m/s^2] are known inputs: ``p += delta_p_Cl``, ``v = v_Cl``, ``a = a_Cl``;
+    ``P = Phi P Phi^T + Q`` with :meth:`EncoderModel.transition` / ``process_noise``.
+    """
+    x_new = np.empty(STATE_SIZE)
+    x_new[POSITION] = x[POSITION] + delta_p_Cl
+    x_new[VELOCITY] = v_Cl
+    x_new[ACCELERATION] = a_Cl
+    Phi = model.transition(dt)
+    return x_new, symmetrise(Phi @ P @ Phi.T + model.process_noise(dt))
+
+
+def camera_poses(rig: StereoRig) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
+    """``((K, R_CCl, p_CCl) for the left, then the right camera)``: ``p_C = R_CCl p_Cl + p_CCl``."""
+    return (
+        (rig.left.K(), _I3, np.zeros(3)),
+        (rig.right.K(), np.asarray(rig.R_CrCl), np.asarray(rig.p_CrCl)),
+    )
+
+
+def pinhole_projection_and_jacobian(K, R_CCl, p_CCl, p_Cl) -> tuple[np.ndarray, np.ndarray, float]:
+    """Ideal pinhole pixel of ``p_Cl`` [m] in camera C and its derivative w.r.t. ``p_Cl``.
+
+    ``q = K (R_CCl p_Cl + p_CCl)``, ``pixel = q[:2] / q[2]`` [px] (the undistorted projection of
+    Section II-B), ``d pixel / d p_Cl = [I / q2, -q[:2] / q2^2] K R_CCl`` [px/m].
+    Returns ``(pixel (2,), jacobian (2, 3), depth z_C [m])``.
+    """
+    p_C = R_CCl @ p_Cl + p_CCl
+    q = K @ p_C
+    z = q[2]
+    pixel = q[:2] / z
+    d_pixel_d_q = np.array([[1.0 / z, 0.0, -q[0] / z**2], [0.0, 1.0 / z, -q[1] / z**2]])
+    return pixel, d_pixel_d_q @ K @ R_CCl, float(p_C[2])
+
+
+def measurement_function(
+    x, cameras_used, rig: StereoRig
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``h(x)`` and ``H = dh/dx``: the pinhole pixels of ``x[POSITION]`` in the cameras used.
+
+    ``cameras_used`` is ``(left, right)`` booleans. Returns ``(z_pred (2m,) [px],
+    H (2m, 9) [px/m], depths (m,) [m])`` with m the number of cameras used, left first.
+    """
+    used = [pose for pose, on in zip(camera_poses(rig), cameras_used, strict=True) if on]
+    if not used:
+        raise ValueError("measurement_function: no camera used")
+    z_pred = np.empty(2 * len(used))
+    H = np.zeros((2 * len(used), STATE_SIZE))
+    depths = np.empty(len(used))
+    p = np.asarray(x, dtype=float)[POSITION]
+    for k, (K, R, t) in enumerate(used):
+        z_pred[2 * k : 2 * k + 2], H[2 * k : 2 * k + 2, POSITION], depths[k] = (
+            pinhole_projection_and_jacobian(K, R, t, p)
+        )
+    return z_pred, H, depths
+
+
+def chi_square_quantile(probability: float, dof: int) -> float:
+    """Inverse CDF of the chi-square distribution for an even number of degrees of freedom.
+
+    For ``dof = 2 m``: ``CDF(x) = 1 - exp(-x/2) sum_{i<m} (x/2)^i / i!``; solved by bisection
+    (done once per filter, not per tick). The innovation gate's threshold.
+    """
+    if dof <= 0 or dof % 2:
+        raise ValueError(f"dof must be a positive even integer; got {dof!r}")
+    if not 0.0 < probability < 1.0:
+        raise ValueError(f"probability must be in (0, 1); got {probability!r}")
+
+    def cdf(x: float) -> float:
+        half = 0.5 * x
+        return 1.0 - math.exp(-half) * sum(half**i / math.factorial(i) for i in range(dof // 2))
+
+    lo, hi = 0.0, 1.0
+    while cdf(hi) < probability:
+        hi *= 2.0
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if cdf(mid) < probability else (lo, mid)
+        if hi - lo <= 1e-12 * hi:
+            break
+    return 0.5 * (lo + hi)
+
+
+class EkfUpdate(NamedTuple):
+    """Result of :func:`update`.
+
+    ``innovation`` [px] is ``z - h(x)`` (zeros when the prediction was unusable); ``nis`` [-]
+    is ``nu^T S^-1 nu`` (``inf`` when a predicted point is not in front of a used camera).
+    """
+
+    x: np.ndarray
+    P: np.ndarray
+    innovation: np.ndarray
+    nis: float
+    accepted: bool
+
+
+def update(
+    x, P, z, cameras_used, rig: StereoRig, R_px, gate_probability: float = 0.999
+) -> EkfUpdate:
+    """EKF correction with the undistorted pixels ``z`` of the cameras used.
+
+    ``R_px`` is the pixel noise: a variance [px^2] per coordinate, or a (2m, 2m) covariance.
+    The update is rejected (state returned unchanged, ``accepted = False``) when the NIS
+    exceeds the chi-square quantile of ``gate_probability`` for ``2m`` degrees of freedom,
+    or when the predicted point is not in front of a used camera (``nis = inf``).
+    One camera (m = 1) is a valid update: it constrains the two directions across the ray
+    and leaves the depth to the prior. Covariance in Joseph form, symmetrised:
+    ``P = (I - K H) P (I - K H)^T + K R K^T``.
+    """
+    x = np.asarray(x, dtype=float)
+    P = np.asarray(P, dtype=float)
+    z = np.asarray(z, dtype=float).reshape(-1)
+    z_pred, H, depths = measurement_function(x, cameras_used, rig)
+    if z.shape != z_pred.shape:
+        raise ValueError(f"z has {z.size} entries; {z_pred.size} expected for {cameras_used}")
+    if not np.all(depths > MIN_DEPTH_M):
+        return EkfUpdate(x, P, np.zeros_like(z), math.inf, False)
+    R = np.asarray(R_px, dtype=float)
+    R = R * np.eye(z.size) if R.ndim == 0 else R
+    innovation = z - z_pred
+    S = symmetrise(H @ P @ H.T + R)
+    S_inv_nu = np.linalg.solve(S, innovation)
+    nis = float(innovation @ S_inv_nu)
+    if not nis <= chi_square_quantile(gate_probability, z.size):
+        return EkfUpdate(x, P, innovation, nis, False)
+    gain = np.linalg.solve(S, H @ P).T  # K = P H^T S^-1 (S and P symmetric)
+    I_KH = np.eye(STATE_SIZE) - gain @ H
+    P_new = symmetrise(I_KH @ P @ I_KH.T + gain @ R @ gain.T)
+    return EkfUpdate(x + gain @ innovation, P_new, innovation, nis, True)
+
+
+def covariance_is_healthy(P) -> bool:
+    """True when ``P`` is finite, symmetric and positive definite (Cholesky succeeds)."""
+    P = np.asarray(P, dtype=float)
+    if not np.all(np.isfinite(P)) or np.max(np.abs(P - P.T)) > 1e-9 * max(np.max(np.abs(P)), 1.0):
+        return False
+    try:
+        np.linalg.cholesky(P)
+    except np.linalg.LinAlgError:
+        return False
+    return True
+
+
+def initial_state(
+    p_Cl,
+    rig: StereoRig,
+    pixel_variance_px2: float,
+    velocity_std: float = 3.0,
+    acceleration_std: float = 30.0,
+    position_inflation: float = 3.0,
+    v_Cl=None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """State and covariance at a triangulated position ``p_Cl`` [m].
+
+    The position covariance is the stereo information bound ``(H^T R^-1 H)^-1`` at ``p_Cl``
+    (H: both cameras' pixel Jacobians), scaled by ``position_inflation^2`` for the calibration
+    error; velocity ``v_Cl`` (default 0) [m/s] and acceleration 0 get the large independent
+    stds ``velocity_std`` [m/s] and ``acceleration_std`` [m/s^2].
+    """
+    x = np.zeros(STATE_SIZE)
+    x[POSITION] = p_Cl
+    if v_Cl is not None:
+        x[VELOCITY] = v_Cl
+    _, H, depths = measurement_function(x, (True, True), rig)
+    if not np.all(depths > MIN_DEPTH_M):
+        raise ValueError(f"initial_state: p_Cl {p_Cl} is not in front of both cameras")
+    Hp = H[:, POSITION]
+    P = np.zeros((STATE_SIZE, STATE_SIZE))
+    P[POSITION, POSITION] = position_inflation**2 * pixel_variance_px2 * np.linalg.inv(Hp.T @ Hp)
+    P[VELOCITY, VELOCITY] = velocity_std**2 * _I3
+    P[ACCELERATION, ACCELERATION] = acceleration_std**2 * _I3
+    return x, symmetrise(P)
+
+
+class History(NamedTuple):
+    """A short history of estimates, one slot per filter tick (any slot order).
+
+    ``times`` (N,) [s] (``EMPTY_SLOT_TIME`` for an unused slot), ``x`` (N, 9), ``P`` (N, 9, 9).
+    """
+
+    times: np.ndarray
+    x: np.ndarray
+    P: np.ndarray
+
+
+class DelayedUpdate(NamedTuple):
+    """Result of :func:`apply_at_capture_time`: the corrected history and the update."""
+
+    history: History
+    result: EkfUpdate | None  # None when the capture time is not covered by the history
+
+
+def apply_at_capture_time(
+    history: History,
+    capture_time: float,
+    z,
+    cameras_used,
+    rig: StereoRig,
+    R_px,
+    q_jerk: float,
+    gate_probability: float = 0.999,
+    encoders: EncoderModel | None = None,
+) -> DelayedUpdate:
+    """Applies a measurement captured at ``capture_time`` [s] and re-predicts every later slot.
+
+    Rolls back to the latest slot at or before the capture time, predicts it the remaining
+    fraction of a tick to the capture time, updates there, and replaces every slot from the
+    capture time on ``j`` by the closed-form re-prediction of the corrected state:
+    ``x_j += Phi(t_j - t_c) (x_c+ - x_c)``, ``P_j = Phi P_c+ Phi^T + Q(t_j - t_c)``, with
+    ``Phi = F`` for the constant-acceleration model (exact: the slots were predicted from the
+    same state) or the encoder model's ``Phi`` (the known encoder inputs are kept).
+    Returns ``result = None`` (history unchanged) when no slot precedes the capture time.
+    """
+    times = history.times
+    filled = times > EMPTY_SLOT_TIME
+    before = filled & (times <= capture_time + 1e-12)
+    if not np.any(before):
+        return DelayedUpdate(history, None)
+    base = int(np.flatnonzero(before)[np.argmax(times[before])])
+    tau = max(capture_time - times[base], 0.0)
+    x_c = transition(tau) @ history.x[base]  # the mean moves with v and a in both models
+    if encoders:
+        Phi, Q = encoders.transition(tau), encoders.process_noise(tau)
+    else:
+        Phi, Q = transition(tau), process_noise(tau, q_jerk)
+    P_c = symmetrise(Phi @ history.P[base] @ Phi.T + Q)
+    result = update(x_c, P_c, z, cameras_used, rig, R_px, gate_probability)
+    if not result.accepted:
+        return DelayedUpdate(history, result)
+    later = filled & (times >= capture_time)  # includes the base slot when tau = 0
+    dt = times[later] - capture_time
+    if encoders:
+        Phi, Q = encoders.transition(dt), encoders.process_noise(dt)
+    else:
+        Phi, Q = transition(dt), process_noise(dt, q_jerk)
+    new_x, new_P = history.x.copy(), history.P.copy()
+    new_x[later] += Phi @ (result.x - x_c)
+    new_P[later] = symmetrise(Phi @ result.P @ np.swapaxes(Phi, -1, -2) + Q)
+    return DelayedUpdate(History(times.copy(), new_x, new_P), result)
