@@ -130,6 +130,17 @@ class RobotConfig:
 
 
 @dataclasses.dataclass
+class TableConfig:
+    """The table the robot stands on: a box whose top face is at ``top_z`` [m, world]."""
+
+    enabled: bool = True
+    center_xy: list[float] = _vec(0.0, -0.5)
+    size_xy: list[float] = _vec(1.4, 1.8)
+    thickness: float = 0.05
+    top_z: float = 0.0
+
+
+@dataclasses.dataclass
 class VirtualCameraConfig:
     """The user-defined virtual composite camera (eqs. 3-8, theta = 0).
 
@@ -226,6 +237,7 @@ class Scenario:
     duration_s: float = 3.0
     log_period_s: float = 0.01
     robot: RobotConfig = field(default_factory=RobotConfig)
+    table: TableConfig = field(default_factory=TableConfig)
     target: TargetConfig = field(default_factory=TargetConfig)
     cameras: CamerasConfig = field(default_factory=CamerasConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)

@@ -1,0 +1,249 @@
+"""The simulated world: the ``station`` Diagram (plant, scene, cameras, motions).
+
+Everything here uses the TRUE parameters. The ``controller`` Diagram (``controller.py``) never
+reads any of it except through the ports below, which are the same on the real robot
+(``hardware_interface``).
+
+.. pydrake_system::
+
+    name: station
+    input_ports:
+    - tx90.torque_commanded
+    output_ports:
+    - tx90.position_measured
+    - tx90.velocity_measured
+    - tx90.torque_measured
+    - target_stereo_pixels
+    - end_effector_stereo_pixels
+    - truth.p_W_target
+    - truth.p_W_end_effector
+    - truth.X_WCl
+    - truth.R_ClB
+    - query_object
+
+Units: rad, rad/s, N m, px, m. ``truth.*`` ports exist for logging and metrics only.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.geometry import Box, MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.math import RigidTransform, RollPitchYaw, RotationMatrix
+from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import Demultiplexer
+
+from stereo_vs import measurement
+from stereo_vs.robot import tx90
+from stereo_vs.scenario import IntrinsicsConfig, Scenario
+from stereo_vs.systems.actuator import Tx90Actuator
+from stereo_vs.systems.stereo_cameras import PinholeStereoCameras
+from stereo_vs.systems.world_motion import RigMotion, TargetMotion
+from stereo_vs.vision.projection import PinholeIntrinsics, StereoRig
+
+
+def intrinsics_from_config(c: IntrinsicsConfig) -> PinholeIntrinsics:
+    return PinholeIntrinsics(c.fx, c.fy, c.cx, c.cy, c.width, c.height, c.k1, c.k2)
+
+
+def rig_extrinsics(baseline_m: float, vergence_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(R_CrCl, p_CrCl) of a rig whose right camera sits ``baseline_m`` along the left's +x.
+
+    With vergence, the right camera is toed in (rotated about its y axis towards the left
+    camera's optical axis) by ``2 * vergence_deg``; the left camera defines Cl.
+    """
+    R_ClCr = RotationMatrix.MakeYRotation(-np.radians(2.0 * vergence_deg)).matrix()
+    p_ClCr = np.array([baseline_m, 0.0, 0.0])
+    R_CrCl = R_ClCr.T
+    return R_CrCl, -R_CrCl @ p_ClCr
+
+
+def true_rig(scenario: Scenario) -> StereoRig:
+    """The stereo rig the simulated cameras project with."""
+    c = scenario.cameras
+    R_CrCl, p_CrCl = rig_extrinsics(c.baseline_m, c.vergence_deg)
+    return StereoRig(intrinsics_from_config(c.left), intrinsics_from_config(c.right),
+                     R_CrCl, p_CrCl)
+
+
+def base_pose(scenario: Scenario) -> RigidTransform:
+    """X_WB: where the robot's base_link stands in the world."""
+    r = scenario.robot
+    return RigidTransform(RollPitchYaw(0.0, 0.0, np.radians(r.base_yaw_deg)),
+                          np.asarray(r.base_position, float))
+
+
+class MarkerPosition(LeafSystem):
+    """Extracts one body point's world position from the plant's body poses.
+
+    .. pydrake_system::
+
+        name: MarkerPosition
+        input_ports:
+        - body_poses
+        output_ports:
+        - p_W
+
+    ``p_W`` [m] = X_WBody * p_BodyP.
+    """
+
+    def __init__(self, plant, body, p_BodyP):
+        super().__init__()
+        self._index = int(body.index())
+        self._p = np.asarray(p_BodyP, float)
+        self._poses = self.DeclareAbstractInputPort(
+            "body_poses", plant.get_body_poses_output_port().Allocate()
+        )
+        self.DeclareVectorOutputPort("p_W", 3, self._calc)
+
+    def _calc(self, context, output):
+        X_WBody = self._poses.Eval(context)[self._index]
+        output.SetFromVector(X_WBody.multiply(self._p))
+
+
+class TrueOrientation(LeafSystem):
+    """R_ClB (the paper's R_Cl^b: base coordinates -> left camera) from X_WCl and X_WB.
+
+    .. pydrake_system::
+
+        name: TrueOrientation
+        input_ports:
+        - X_WCl
+        output_ports:
+        - R_ClB
+
+    Output row-major (9). For metrics only: the controller estimates it (Kabsch, eq. 15).
+    """
+
+    def __init__(self, X_WB: RigidTransform):
+        super().__init__()
+        self._R_WB = X_WB.rotation()
+        self._X_WCl = self.DeclareAbstractInputPort("X_WCl", AbstractValue.Make(RigidTransform()))
+        self.DeclareVectorOutputPort("R_ClB", 9, self._calc)
+
+    def _calc(self, context, output):
+        R_WCl = self._X_WCl.Eval(context).rotation()
+        output.SetFromVector((R_WCl.inverse() @ self._R_WB).matrix().ravel())
+
+
+@dataclasses.dataclass
+class Station:
+    """The built station and handles to its parts (for tests, loggers and visualisation)."""
+
+    diagram: object
+    plant: object
+    scene_graph: object
+    model: object
+    target_motion: TargetMotion
+    rig_motion: RigMotion
+    cameras: object
+    rig: StereoRig
+    X_WB: RigidTransform
+
+
+def add_table(plant, table) -> None:
+    """The table as a welded box (illustration + proximity), top face at ``table.top_z``."""
+    if not table.enabled:
+        return
+    size = (table.size_xy[0], table.size_xy[1], table.thickness)
+    X_WT = RigidTransform([table.center_xy[0], table.center_xy[1],
+                           table.top_z - 0.5 * table.thickness])
+    body = plant.world_body()
+    plant.RegisterVisualGeometry(body, X_WT, Box(*size), "table_visual",
+                                 np.array([0.55, 0.45, 0.35, 1.0]))
+    plant.RegisterCollisionGeometry(body, X_WT, Box(*size), "table_collision",
+                                    CoulombFriction(0.5, 0.5))
+
+
+def make_station(scenario: Scenario, meshcat=None) -> Station:
+    """The ``station`` Diagram (its ports are listed in this module's docstring).
+
+    With ``meshcat``, a MeshcatVisualizer (illustration role) is added inside it.
+    """
+    builder = DiagramBuilder()
+    r = scenario.robot
+    # The plant: the TX90 with its true parameters, and the table.
+    plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=r.time_step)
+    plant.set_name("plant")
+    X_WB = base_pose(scenario)
+    model = tx90.add_tx90(plant, X_WB=X_WB)
+    add_table(plant, scenario.table)
+    plant.Finalize()
+    plant.SetDefaultPositions(model, np.radians(r.q_initial_deg))
+
+    # The robot side of the actuators: the drive's torque limit and Coulomb friction.
+    limit = np.full(6, np.inf) if r.torque_limits_lifted else tx90.TORQUE_LIMIT
+    actuator = builder.AddNamedSystem(
+        "actuator", Tx90Actuator(torque_limit=limit, coulomb=r.coulomb_friction)
+    )
+    state_split = builder.AddNamedSystem("state_split", Demultiplexer([6, 6]))
+    builder.Connect(plant.get_state_output_port(model), state_split.get_input_port())
+    builder.Connect(state_split.get_output_port(1), actuator.GetInputPort("velocity"))
+    builder.Connect(actuator.GetOutputPort("actuation"), plant.get_actuation_input_port(model))
+
+    # The world's motions: target cube and stereo rig, with their own geometry.
+    rig = true_rig(scenario)
+    p_ClCr = -rig.R_CrCl.T @ rig.p_CrCl
+    target_motion = builder.AddNamedSystem(
+        "target_motion", TargetMotion(scene_graph, scenario.target, seed=scenario.seed)
+    )
+    rig_motion = builder.AddNamedSystem("rig_motion",
+                                        RigMotion(scene_graph, scenario.cameras, p_ClCr))
+    builder.Connect(target_motion.GetOutputPort("geometry_pose"),
+                    scene_graph.get_source_pose_port(target_motion.source_id()))
+    builder.Connect(rig_motion.GetOutputPort("geometry_pose"),
+                    scene_graph.get_source_pose_port(rig_motion.source_id()))
+
+    # The red marker on the tool: what the cameras see of the end-effector.
+    marker_body = plant.GetBodyByName(tx90.MARKER_FRAME, model)
+    marker = builder.AddNamedSystem(
+        "marker_position", MarkerPosition(plant, marker_body, tx90.p_MarkerFrame_Marker)
+    )
+    builder.Connect(plant.get_body_poses_output_port(), marker.get_input_port())
+
+    # The cameras (30 ms, true intrinsics, seeded noise).
+    c = scenario.cameras
+    if c.kind != "pinhole":
+        raise NotImplementedError(f"cameras.kind {c.kind!r} is not available yet")
+    cameras = builder.AddNamedSystem(
+        "cameras",
+        PinholeStereoCameras(
+            rig, period_s=c.period_s, latency_s=c.latency_s,
+            pixel_noise_std_px=c.pixel_noise_std_px,
+            dropout_probability=c.dropout_probability, seed=scenario.seed,
+        ),
+    )
+    builder.Connect(target_motion.GetOutputPort("p_W_target_visible"),
+                    cameras.GetInputPort("p_W_target"))
+    builder.Connect(marker.get_output_port(), cameras.GetInputPort("p_W_end_effector"))
+    builder.Connect(rig_motion.GetOutputPort("X_WCl"), cameras.GetInputPort("X_WCl"))
+
+    truth_R = builder.AddNamedSystem("truth_orientation", TrueOrientation(X_WB))
+    builder.Connect(rig_motion.GetOutputPort("X_WCl"), truth_R.get_input_port())
+
+    # Exported names (the robot's and the cameras' are the hardware's names too).
+    builder.ExportInput(actuator.GetInputPort("tx90.torque_commanded"), "tx90.torque_commanded")
+    builder.ExportOutput(state_split.get_output_port(0), "tx90.position_measured")
+    builder.ExportOutput(state_split.get_output_port(1), "tx90.velocity_measured")
+    builder.ExportOutput(actuator.GetOutputPort("tx90.torque_measured"), "tx90.torque_measured")
+    for m in measurement.MARKERS:
+        builder.ExportOutput(cameras.GetOutputPort(measurement.port_name(m)),
+                             measurement.port_name(m))
+    builder.ExportOutput(target_motion.GetOutputPort("p_W_target"), "truth.p_W_target")
+    builder.ExportOutput(marker.get_output_port(), "truth.p_W_end_effector")
+    builder.ExportOutput(rig_motion.GetOutputPort("X_WCl_vector"), "truth.X_WCl")
+    builder.ExportOutput(truth_R.get_output_port(), "truth.R_ClB")
+    builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
+
+    if meshcat is not None:
+        MeshcatVisualizer.AddToBuilder(
+            builder, scene_graph, meshcat,
+            MeshcatVisualizerParams(role=Role.kIllustration, prefix="station"),
+        )
+    diagram = builder.Build()
+    diagram.set_name("station")
+    return Station(diagram, plant, scene_graph, model, target_motion, rig_motion, cameras, rig,
+                   X_WB)
