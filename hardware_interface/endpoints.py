@@ -1,0 +1,285 @@
+"""Non-blocking UDP endpoints and the datagram acceptance filter (no pydrake).
+
+:class:`UdpEndpoint` wraps one IPv4 UDP socket: bound to loopback unless the caller passes
+``allow_remote=True``, never blocking (``send`` returns False when the kernel would block,
+``receive_all`` drains what is queued and returns).
+
+:func:`screen_datagram` is the acceptance rule, as a pure function so that a LeafSystem can
+keep the newest accepted sequence number and the rejection counters in its Context. In the
+order checked, a datagram is rejected when it comes from an unexpected address, fails to
+decode (wrong size, bad magic, version, checksum or field), carries another session id, or
+repeats or predates the newest accepted sequence number. A rejected datagram is counted,
+never acted on. :class:`Acceptor` is the same rule with its counters held in the object, for
+code outside Drake (the robot emulator, benchmarks).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+import ipaddress
+import socket
+from collections.abc import Callable, Iterable
+
+from hardware_interface.protocol import ProtocolError, Reason
+
+Address = tuple[str, int]
+
+# Larger than any datagram of the protocol, so an oversized one is seen whole (WRONG_SIZE)
+# instead of being truncated by the kernel into a plausible size.
+_RECEIVE_BUFFER_BYTES = 65536
+
+
+class Rejection(enum.Enum):
+    """Why the acceptance filter dropped a datagram; one counter each."""
+
+    FOREIGN_ADDRESS = "foreign_address"
+    WRONG_SESSION = "wrong_session"
+    WRONG_SIZE = Reason.WRONG_SIZE.value
+    BAD_MAGIC = Reason.BAD_MAGIC.value
+    BAD_VERSION = Reason.BAD_VERSION.value
+    BAD_CHECKSUM = Reason.BAD_CHECKSUM.value
+    BAD_FIELD = Reason.BAD_FIELD.value
+    DUPLICATE_SEQUENCE = "duplicate_sequence"  # equal to the newest accepted
+    STALE_SEQUENCE = "stale_sequence"  # older than the newest accepted (reordered)
+
+
+@dataclasses.dataclass(frozen=True)
+class RejectionCounters:
+    """How many datagrams were dropped, per :class:`Rejection` (field names = its values)."""
+
+    foreign_address: int = 0
+    wrong_session: int = 0
+    wrong_size: int = 0
+    bad_magic: int = 0
+    bad_version: int = 0
+    bad_checksum: int = 0
+    bad_field: int = 0
+    duplicate_sequence: int = 0
+    stale_sequence: int = 0
+
+    FIELDS = tuple(r.value for r in Rejection)
+
+    def incremented(self, rejection: Rejection) -> RejectionCounters:
+        """A copy with one more ``rejection``."""
+        name = rejection.value
+        return dataclasses.replace(self, **{name: getattr(self, name) + 1})
+
+    def total(self) -> int:
+        return sum(self.as_tuple())
+
+    def as_dict(self) -> dict[str, int]:
+        return {name: getattr(self, name) for name in self.FIELDS}
+
+    def as_tuple(self) -> tuple[int, ...]:
+        return tuple(getattr(self, name) for name in self.FIELDS)
+
+    @classmethod
+    def from_values(cls, values: Iterable[float]) -> RejectionCounters:
+        """Inverse of :meth:`as_tuple` (accepts the floats of a Drake state vector)."""
+        values = [int(round(v)) for v in values]
+        if len(values) != len(cls.FIELDS):
+            raise ValueError(f"expected {len(cls.FIELDS)} counters, got {len(values)}")
+        return cls(**dict(zip(cls.FIELDS, values, strict=True)))
+
+
+def _resolve_ipv4(host: str) -> str:
+    if host == "":  # Python's spelling of INADDR_ANY
+        return "0.0.0.0"
+    try:
+        return socket.getaddrinfo(host, None, socket.AF_INET, socket.SOCK_DGRAM)[0][4][0]
+    except socket.gaierror as error:
+        raise ValueError(f"cannot resolve {host!r} as an IPv4 address: {error}") from None
+
+
+def is_loopback(host: str) -> bool:
+    """True when ``host`` resolves to an IPv4 loopback address (127.0.0.0/8)."""
+    return ipaddress.ip_address(_resolve_ipv4(host)).is_loopback
+
+
+def normalise_address(address: Address) -> Address:
+    """``(host, port)`` with the host resolved to a dotted IPv4 string."""
+    host, port = address
+    port = int(port)
+    if not 0 <= port <= 65535:
+        raise ValueError(f"port out of range: {port}")
+    return _resolve_ipv4(host), port
+
+
+@dataclasses.dataclass(frozen=True)
+class Screened:
+    """Outcome of :func:`screen_datagram`: exactly one of ``message`` / ``rejection`` is set."""
+
+    message: object | None
+    rejection: Rejection | None
+
+
+def screen_datagram(
+    data: bytes,
+    sender: Address,
+    decode: Callable[[bytes], object],
+    *,
+    session_id: int,
+    newest_sequence: int,
+    expected_sender: Address | None = None,
+) -> Screened:
+    """Decides whether one datagram may be acted on.
+
+    Args:
+        data, sender: one datagram as returned by :meth:`UdpEndpoint.receive_all`.
+        decode: a decoder of :mod:`hardware_interface.protocol` (returns an object with
+            ``session_id`` and ``sequence``, or raises ProtocolError).
+        session_id: the only session accepted.
+        newest_sequence: sequence of the newest accepted datagram (0: none yet); only a
+            strictly larger sequence is accepted.
+        expected_sender: the only ``(ip, port)`` accepted (normalised), or None for any.
+    """
+    if expected_sender is not None and tuple(sender[:2]) != tuple(expected_sender):
+        return Screened(None, Rejection.FOREIGN_ADDRESS)
+    try:
+        message = decode(data)
+    except ProtocolError as error:
+        return Screened(None, Rejection(error.reason.value))
+    if message.session_id != session_id:
+        return Screened(None, Rejection.WRONG_SESSION)
+    if message.sequence == newest_sequence:
+        return Screened(None, Rejection.DUPLICATE_SEQUENCE)
+    if message.sequence < newest_sequence:
+        return Screened(None, Rejection.STALE_SEQUENCE)
+    return Screened(message, None)
+
+
+@dataclasses.dataclass(frozen=True)
+class Screening:
+    """Outcome of :func:`screen_all` over one drained batch."""
+
+    newest: object | None  # the accepted message with the largest sequence, or None
+    accepted: int  # how many datagrams of the batch were accepted
+    counters: RejectionCounters  # the counters after the batch
+
+
+def screen_all(
+    datagrams: Iterable[tuple[bytes, Address]],
+    decode: Callable[[bytes], object],
+    *,
+    session_id: int,
+    newest_sequence: int,
+    counters: RejectionCounters,
+    expected_sender: Address | None = None,
+) -> Screening:
+    """Screens a batch in arrival order; each accepted datagram raises the bar for the next."""
+    newest, accepted = None, 0
+    for data, sender in datagrams:
+        result = screen_datagram(
+            data, sender, decode, session_id=session_id, newest_sequence=newest_sequence,
+            expected_sender=expected_sender,
+        )
+        if result.rejection is not None:
+            counters = counters.incremented(result.rejection)
+            continue
+        newest, accepted = result.message, accepted + 1
+        newest_sequence = newest.sequence
+    return Screening(newest, accepted, counters)
+
+
+class Acceptor:
+    """:func:`screen_all` with its sequence bar and counters held here (for non-Drake code).
+
+    Args:
+        decode: a decoder of :mod:`hardware_interface.protocol`.
+        session_id: the only session accepted.
+        expected_sender: the only ``(host, port)`` accepted, or None for any sender.
+    """
+
+    def __init__(self, decode, session_id: int, expected_sender: Address | None = None):
+        self._decode = decode
+        self.session_id = int(session_id)
+        self.expected_sender = (
+            None if expected_sender is None else normalise_address(expected_sender)
+        )
+        self.newest_sequence = 0
+        self.accepted = 0
+        self.counters = RejectionCounters()
+
+    def accept_all(self, datagrams: Iterable[tuple[bytes, Address]]):
+        """Screens a batch; returns the newest accepted message of it, or None."""
+        result = screen_all(
+            datagrams, self._decode, session_id=self.session_id,
+            newest_sequence=self.newest_sequence, counters=self.counters,
+            expected_sender=self.expected_sender,
+        )
+        self.counters = result.counters
+        self.accepted += result.accepted
+        if result.newest is not None:
+            self.newest_sequence = result.newest.sequence
+        return result.newest
+
+
+class UdpEndpoint:
+    """One non-blocking IPv4 UDP socket.
+
+    Args:
+        bind: local ``(host, port)``; port 0 picks a free port (see :attr:`address`).
+        peer: default destination of :meth:`send`, or None.
+        allow_remote: must be True to bind or send to anything but 127.0.0.0/8.
+
+    The socket is an operating-system resource: close it (:meth:`close`, or use the endpoint
+    as a context manager).
+    """
+
+    def __init__(self, bind: Address = ("127.0.0.1", 0), peer: Address | None = None, *,
+                 allow_remote: bool = False):
+        bind = normalise_address(bind)
+        peer = None if peer is None else normalise_address(peer)
+        for role, address in (("bind", bind), ("peer", peer)):
+            if address is not None and not allow_remote and not is_loopback(address[0]):
+                raise ValueError(
+                    f"{role} address {address[0]} is not loopback; pass allow_remote=True "
+                    "to talk to another machine"
+                )
+        self.peer = peer
+        self._socket = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        try:
+            self._socket.setblocking(False)
+            self._socket.bind(bind)
+        except OSError:
+            self._socket.close()
+            raise
+        self.address: Address = self._socket.getsockname()
+
+    def send(self, data: bytes, peer: Address | None = None) -> bool:
+        """Sends one datagram to ``peer`` (default: the endpoint's); False if it would block."""
+        destination = self.peer if peer is None else normalise_address(peer)
+        if destination is None:
+            raise ValueError("no peer address: pass peer= here or to the constructor")
+        try:
+            self._socket.sendto(data, destination)
+        except (BlockingIOError, ConnectionRefusedError):
+            return False
+        return True
+
+    def receive_all(self, max_datagrams: int = 4096) -> list[tuple[bytes, Address]]:
+        """Every queued datagram (up to ``max_datagrams``), oldest first, without blocking."""
+        datagrams = []
+        while len(datagrams) < max_datagrams:
+            try:
+                data, sender = self._socket.recvfrom(_RECEIVE_BUFFER_BYTES)
+            except BlockingIOError:
+                break
+            except ConnectionRefusedError:  # an ICMP error from an earlier send; not data
+                continue
+            datagrams.append((data, sender))
+        return datagrams
+
+    @property
+    def closed(self) -> bool:
+        return self._socket.fileno() == -1
+
+    def close(self) -> None:
+        self._socket.close()
+
+    def __enter__(self) -> UdpEndpoint:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
