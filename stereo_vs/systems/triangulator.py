@@ -1,0 +1,100 @@
+"""Stereo triangulation as a system (paper Section II-B, eq. 1 as corrected in METHOD_NOTES).
+
+Paper ``X_Cl`` -> port ``p_Cl``. The rig given here is the controller's *estimate*
+(coarse intrinsics and extrinsics); the difference from the cameras' true rig is the
+calibration error the controller has to live with.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from stereo_vs import measurement
+from stereo_vs.vision import projection, triangulation
+
+# Layout of the ``triangulation_status`` port.
+STATUS_VALID, STATUS_REPROJECTION_ERROR_PX, STATUS_CAPTURE_TIME = range(3)
+STATUS_SIZE = 3
+
+
+class StereoTriangulator(LeafSystem):
+    """Triangulates one marker's stereo pixels into the left camera frame.
+
+    .. pydrake_system::
+
+        name: StereoTriangulator
+        input_ports:
+        - end_effector_stereo_pixels
+        output_ports:
+        - p_Cl
+        - triangulation_status
+
+    (the input is ``{marker}_stereo_pixels``.)
+
+    Input: ``{marker}_stereo_pixels`` (8, :mod:`stereo_vs.measurement` layout).
+    Outputs: ``p_Cl`` (3) [m], the marker in the left camera frame Cl;
+    ``triangulation_status`` (3): ``[valid, reprojection_error_px, capture_time_s]``.
+
+    valid = 1 needs both cameras valid, a finite DLT solution accepted by
+    ``triangulation.triangulate_stereo`` (which applies ``max_reprojection_error_px``).
+    Otherwise valid = 0, ``p_Cl = 0`` and the reprojection error is reported as 0 when
+    there was nothing to triangulate. ``capture_time_s`` is the later of the two cameras'
+    capture times, reported whatever the validity, so consumers can tell a new sample.
+
+    Stateless and direct feedthrough: both outputs depend on the input port only (declared
+    as the only prerequisite, so they are recomputed only when a new measurement arrives).
+    """
+
+    def __init__(
+        self,
+        rig_estimated: projection.StereoRig,
+        marker: str = "end_effector",
+        max_reprojection_error_px: float = 5.0,
+    ):
+        super().__init__()
+        if not max_reprojection_error_px > 0.0:
+            raise ValueError(
+                f"max_reprojection_error_px must be > 0, got {max_reprojection_error_px}"
+            )
+        self._rig = rig_estimated
+        self._max_reprojection_error_px = float(max_reprojection_error_px)
+        self._pixels_port = self.DeclareVectorInputPort(
+            measurement.port_name(marker), measurement.SIZE
+        )
+        prerequisites = {self.input_port_ticket(self._pixels_port.get_index())}
+        self.DeclareVectorOutputPort(
+            "p_Cl", 3, self._calc_p_Cl, prerequisites_of_calc=prerequisites
+        )
+        self.DeclareVectorOutputPort(
+            "triangulation_status",
+            STATUS_SIZE,
+            self._calc_status,
+            prerequisites_of_calc=prerequisites,
+        )
+
+    def _triangulate(self, context) -> tuple[np.ndarray, float, float, float]:
+        """Returns (p_Cl, valid, reprojection_error_px, capture_time_s)."""
+        pixels, valid, capture_time = measurement.unpack(self._pixels_port.Eval(context))
+        t = float(np.max(capture_time))
+        if not np.all(valid):
+            return np.zeros(3), 0.0, 0.0, t
+        result = triangulation.triangulate_stereo(
+            self._rig,
+            pixels[0].reshape(1, 2),
+            pixels[1].reshape(1, 2),
+            max_reprojection_error_px=self._max_reprojection_error_px,
+        )
+        p_Cl = np.asarray(result.p_Cl, dtype=float).reshape(3)
+        error_px = float(np.asarray(result.reprojection_error_px).reshape(-1)[0])
+        ok = bool(np.asarray(result.ok).reshape(-1)[0])
+        if not (ok and np.all(np.isfinite(p_Cl)) and np.isfinite(error_px)):
+            return np.zeros(3), 0.0, error_px if np.isfinite(error_px) else 0.0, t
+        return p_Cl, 1.0, error_px, t
+
+    def _calc_p_Cl(self, context, output):
+        output.SetFromVector(self._triangulate(context)[0])
+
+    def _calc_status(self, context, output):
+        _, valid, error_px, t = self._triangulate(context)
+        output.SetFromVector([valid, error_px, t])
