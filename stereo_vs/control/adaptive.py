@@ -1,0 +1,58 @@
+"""Adaptive regressor control law (paper eqs. 26-27) and the hold torque (METHOD_NOTES 13).
+
+Pure NumPy, no pydrake. Paper symbols -> code names:
+
+- ``Y_r`` (n x m): the regressor of eq. (17) evaluated at (q, q', q_r' hat, q_r'' hat), so that
+  ``Y_r Theta = M q_r'' + C(q, q') q_r' + G + B q_r'`` [N m per unit of Theta].
+- ``theta_hat`` (m,): the on-line parameter estimate Theta hat.
+- ``S_q`` (n,): the joint error surface S_q hat = q' - q_r' hat [rad/s] (eq. 25).
+- ``Kd`` [N m s/rad], ``Gamma`` (adaptation gain), ``damping`` [N m s/rad]: scalars,
+  diagonals (1-D) or full matrices (see :func:`stereo_vs.control.sliding_mode.apply_gain`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stereo_vs.control.sliding_mode import apply_gain
+
+
+def control_torque(Y_r, theta_hat, S_q, Kd) -> np.ndarray:
+    """tau = -Kd S_q hat + Y_r Theta hat [N m] (eq. 26)."""
+    return -apply_gain(Kd, S_q) + np.asarray(Y_r, dtype=float) @ np.asarray(theta_hat, float)
+
+
+def adaptation_rate(Y_r, S_q, Gamma) -> np.ndarray:
+    """Theta hat' = -Gamma Y_r^T S_q hat (eq. 27)."""
+    return -apply_gain(Gamma, np.asarray(Y_r, dtype=float).T @ np.asarray(S_q, dtype=float))
+
+
+def hold_torque(Y_gravity, theta_hat, qdot, damping) -> np.ndarray:
+    """tau = Y_r(q, 0, 0, 0) Theta hat - D q' [N m] (METHOD_NOTES 13).
+
+    Gravity compensation from the current estimate (``Y_gravity = Y_r(q, 0, 0, 0)``, i.e.
+    G(q) per eq. 17 with zero nominal references) plus joint damping; no visual term.
+    """
+    return np.asarray(Y_gravity, dtype=float) @ np.asarray(theta_hat, float) - apply_gain(
+        damping, qdot
+    )
+
+
+def wrist_pid_torque(q_error, qdot, integral, Kp, Ki, Kd) -> np.ndarray:
+    """tau = Kp e + Ki int e - Kd q' [N m], e = q_hold - q: the wrist hold (paper Sec. III-F).
+
+    The derivative acts on the measurement (no set-point kick).
+    """
+    return apply_gain(Kp, q_error) + apply_gain(Ki, integral) - apply_gain(Kd, qdot)
+
+
+def saturate(tau, limit) -> tuple[np.ndarray, np.ndarray]:
+    """Clips ``tau`` to ``[-limit, limit]`` element-wise; returns (tau, saturated_mask).
+
+    ``limit`` must be positive. ``saturated_mask[i]`` is True where ``|tau[i]| > limit[i]``.
+    """
+    tau = np.asarray(tau, dtype=float)
+    limit = np.broadcast_to(np.asarray(limit, dtype=float), tau.shape)
+    if np.any(~(limit > 0.0)):
+        raise ValueError(f"torque limits must be positive, got {limit}")
+    return np.clip(tau, -limit, limit), np.abs(tau) > limit

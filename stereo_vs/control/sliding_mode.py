@@ -1,0 +1,170 @@
+"""Second-order sliding-mode nominal reference in the 3D visual space (paper eqs. 19-25).
+
+Pure NumPy, no pydrake. Paper symbols -> code names (METHOD_NOTES items 7, 8):
+
+==========================  ======================  =====================================
+paper                       code                    units
+==========================  ======================  =====================================
+X_s, X_s_d                  ``X_s``, ``X_s_desired``  px
+Delta X_s = X_s - X_s_d     ``dX_s``                px
+Delta X_s'                  ``dXdot_s``             px/s
+S_s                         ``S_s``                 px/s
+S_s_d                       ``S_sd``                px/s
+S_s_delta = S_s - S_s_d     ``S_sdelta``            px/s
+int S_s_delta               ``sigma``               px
+int tanh(mu S_s_delta)      ``xi``                  s (tanh is dimensionless)
+X_s_r', X_s_r''             ``Xdot_sr``, ``Xddot_sr``  px/s, px/s^2
+J_s hat, d/dt J_s hat       ``J_s_hat``, ``Jdot_s_hat``  px/rad, px/(rad s)
+q_r' hat, q_r'' hat         ``qr_dot``, ``qr_ddot``  rad/s, rad/s^2
+S_q hat                     ``S_q``                 rad/s
+S_e                         ``S_e``                 px/s
+==========================  ======================  =====================================
+
+The paper's ``sign`` inside the second integral is replaced by ``tanh(mu .)`` (paper Sec. III,
+METHOD_NOTES 7), and the decaying surface uses ``t - t0`` so that a restart at ``t0`` gives
+``S_s_delta(t0) = 0`` exactly (METHOD_NOTES 7, 13).
+
+Gains ``Kp``, ``K1``, ``K2`` may be scalars, length-3 vectors (a diagonal) or 3x3 matrices
+(:func:`apply_gain`). ``kappa`` [1/s] and ``mu`` [s/px] are scalars or length-3 vectors.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+#: Default limit on the 2-norm condition number of J_s hat above which the nominal joint
+#: reference is refused (:class:`IllConditionedJacobianError`).
+DEFAULT_COND_LIMIT = 1e4
+
+
+class IllConditionedJacobianError(ValueError):
+    """J_s hat is singular, ill-conditioned or not finite: eq. (24) cannot be solved safely."""
+
+
+def apply_gain(K, x) -> np.ndarray:
+    """Returns ``K x`` for a gain given as a scalar, a diagonal (1-D) or a full matrix (2-D)."""
+    K = np.asarray(K, dtype=float)
+    x = np.asarray(x, dtype=float)
+    if K.ndim <= 1:
+        return K * x
+    return K @ x
+
+
+def visual_error(X_s, X_s_desired) -> np.ndarray:
+    """Delta X_s = X_s - X_s_d [px] (paper, below eq. 21)."""
+    return np.asarray(X_s, dtype=float) - np.asarray(X_s_desired, dtype=float)
+
+
+def sliding_surface(dXdot_s, dX_s, Kp) -> np.ndarray:
+    """S_s = Delta X_s' + Kp Delta X_s [px/s] (eq. 21)."""
+    return np.asarray(dXdot_s, dtype=float) + apply_gain(Kp, dX_s)  # eq. (21)
+
+
+def decaying_surface(S_s_t0, kappa, t, t0) -> np.ndarray:
+    """S_s_d = S_s(t0) exp(-kappa (t - t0)) [px/s] (eq. 21 with t - t0, METHOD_NOTES 7)."""
+    return np.asarray(S_s_t0, dtype=float) * np.exp(-np.asarray(kappa, dtype=float) * (t - t0))
+
+
+def surface_error(S_s, S_sd) -> np.ndarray:
+    """S_s_delta = S_s - S_s_d [px/s] (eq. 21)."""
+    return np.asarray(S_s, dtype=float) - np.asarray(S_sd, dtype=float)
+
+
+def integrator_rates(S_sdelta, mu) -> tuple[np.ndarray, np.ndarray]:
+    """(sigma', xi') = (S_s_delta, tanh(mu S_s_delta)): the integrands of eq. (20)/(23).
+
+    The paper's ``sign`` is replaced by ``tanh(mu .)`` (paper Sec. III, METHOD_NOTES 7).
+    """
+    S_sdelta = np.asarray(S_sdelta, dtype=float)
+    return S_sdelta.copy(), np.tanh(np.asarray(mu, dtype=float) * S_sdelta)
+
+
+def nominal_visual_velocity(Xdot_sd, dX_s, S_sd, sigma, xi, Kp, K1, K2) -> np.ndarray:
+    """X_s_r' = X_s_d' - Kp dX_s + S_s_d - K1 sigma - K2 xi [px/s] (eq. 20).
+
+    ``sigma = int_t0^t S_s_delta``, ``xi = int_t0^t tanh(mu S_s_delta)``.
+    """
+    return (
+        np.asarray(Xdot_sd, dtype=float)
+        - apply_gain(Kp, dX_s)
+        + np.asarray(S_sd, dtype=float)
+        - apply_gain(K1, sigma)
+        - apply_gain(K2, xi)
+    )  # eq. (20)
+
+
+def nominal_visual_acceleration(
+    Xddot_sd, dXdot_s, S_sd, S_sdelta, Kp, K1, K2, kappa, mu
+) -> np.ndarray:
+    """X_s_r'' = X_s_d'' - Kp dX_s' - kappa S_s_d - K1 S_s_delta - K2 tanh(mu S_s_delta).
+
+    The time derivative of eq. (20), using S_s_d' = -kappa S_s_d [px/s^2] (METHOD_NOTES 8).
+    """
+    return (
+        np.asarray(Xddot_sd, dtype=float)
+        - apply_gain(Kp, dXdot_s)
+        - np.asarray(kappa, dtype=float) * np.asarray(S_sd, dtype=float)
+        - apply_gain(K1, S_sdelta)
+        - apply_gain(K2, np.tanh(np.asarray(mu, dtype=float) * np.asarray(S_sdelta, dtype=float)))
+    )  # METHOD_NOTES 8
+
+
+def jacobian_condition_number(J_s_hat) -> float:
+    """2-norm condition number of J_s hat; ``inf`` when it is singular or not finite."""
+    J = np.asarray(J_s_hat, dtype=float)
+    if not np.all(np.isfinite(J)):
+        return float("inf")
+    singular_values = np.linalg.svd(J, compute_uv=False)
+    if singular_values[-1] <= 0.0:
+        return float("inf")
+    return float(singular_values[0] / singular_values[-1])
+
+
+def _solve_checked(J_s_hat, rhs, cond_limit) -> np.ndarray:
+    J = np.asarray(J_s_hat, dtype=float).reshape(3, 3)
+    if cond_limit is not None:
+        cond = jacobian_condition_number(J)
+        if not cond <= cond_limit:
+            raise IllConditionedJacobianError(
+                f"cond(J_s_hat) = {cond:.3g} exceeds the limit {cond_limit:.3g}"
+            )
+    try:
+        x = np.linalg.solve(J, np.asarray(rhs, dtype=float))
+    except np.linalg.LinAlgError as err:
+        raise IllConditionedJacobianError(f"J_s_hat is singular: {err}") from err
+    if not np.all(np.isfinite(x)):
+        raise IllConditionedJacobianError("the solution of J_s_hat x = b is not finite")
+    return x
+
+
+def nominal_joint_velocity(J_s_hat, Xdot_sr, cond_limit=DEFAULT_COND_LIMIT) -> np.ndarray:
+    """q_r' hat = J_s_hat^-1 X_s_r' [rad/s] (eq. 24), by a linear solve (no inverse).
+
+    Raises :class:`IllConditionedJacobianError` when ``cond(J_s_hat) > cond_limit`` (pass
+    ``cond_limit=None`` when the caller has already checked) or the result is not finite.
+    """
+    return _solve_checked(J_s_hat, Xdot_sr, cond_limit)  # eq. (24)
+
+
+def nominal_joint_acceleration(
+    J_s_hat, Jdot_s_hat, Xddot_sr, qr_dot, cond_limit=DEFAULT_COND_LIMIT
+) -> np.ndarray:
+    """q_r'' hat = J_s_hat^-1 (X_s_r'' - J_s_hat' q_r' hat) [rad/s^2] (METHOD_NOTES 8).
+
+    The time derivative of eq. (24). Same error behaviour as :func:`nominal_joint_velocity`.
+    """
+    Jdot = np.asarray(Jdot_s_hat, dtype=float).reshape(3, 3)
+    rhs = np.asarray(Xddot_sr, dtype=float) - Jdot @ np.asarray(qr_dot, dtype=float)
+    return _solve_checked(J_s_hat, rhs, cond_limit)  # METHOD_NOTES 8
+
+
+def joint_error_surface(qdot, qr_dot) -> np.ndarray:
+    """S_q hat = q' - q_r' hat [rad/s] (eq. 25)."""
+    return np.asarray(qdot, dtype=float) - np.asarray(qr_dot, dtype=float)  # eq. (25)
+
+
+def extended_manifold(S_sdelta, sigma, xi, K1, K2) -> np.ndarray:
+    """S_e = S_s_delta + K1 sigma + K2 xi [px/s] (eq. 23, with tanh in place of sign)."""
+    return (
+        np.asarray(S_sdelta, dtype=float) + apply_gain(K1, sigma) + apply_gain(K2, xi)
+    )  # eq. (23)
