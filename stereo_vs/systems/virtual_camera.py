@@ -1,0 +1,100 @@
+"""The virtual composite camera as a system (paper Section II-C/D, eqs. 2-10).
+
+Paper symbols -> ports: ``X_Cl`` -> ``p_Cl``; ``X_V = R_V^Cl X_Cl`` (eq. 2) -> ``X_V``;
+the 3D visual position ``X_s = [x_v1, x_v2, y_v2]`` (eq. 8) -> ``X_s``; the optical flow
+``Xdot_s = J_alpha Xdot_V`` (eq. 9) -> ``Xdot_s``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from stereo_vs.vision import virtual_camera as vc
+
+
+def visual_acceleration(camera: vc.VirtualCamera, X_V, Xdot_V, Xddot_V) -> np.ndarray:
+    """``Xddot_s = diag(fb) (J_v Xddot_V + Jdot_v Xdot_V)``, the time derivative of eq. 9.
+
+    Composes the library's ``J_alpha`` (eq. 9) and ``J_v_dot``; ``diag(fb)`` is R_alpha.
+    LOCAL HELPER, to move into ``stereo_vs/vision/virtual_camera.py`` (not this helper's
+    file) and be imported from there.
+    """
+    return vc.J_alpha(camera, X_V) @ Xddot_V + camera.fb * (
+        vc.J_v_dot(camera, X_V, Xdot_V) @ Xdot_V
+    )
+
+
+class VirtualCompositeCamera(LeafSystem):
+    """Maps a point (and its rates) in the left camera frame to the 3D visual space.
+
+    .. pydrake_system::
+
+        name: VirtualCompositeCamera
+        input_ports:
+        - p_Cl
+        - v_Cl
+        - a_Cl
+        output_ports:
+        - X_V
+        - Xdot_V
+        - X_s
+        - Xdot_s
+        - Xddot_s
+
+    Inputs: ``p_Cl`` (3) [m], ``v_Cl`` (3) [m/s], ``a_Cl`` (3) [m/s^2]: position, velocity
+    and acceleration of the point measured in Cl (the EKF's estimate; fix the rates to zero
+    where unknown). Outputs: ``X_V`` (3) [m] and ``Xdot_V`` (3) [m/s] (eq. 2, ``R_VCl``
+    fixed), ``X_s`` (3) [px] (eq. 8), ``Xdot_s`` (3) [px/s] ``= J_alpha Xdot_V`` (eq. 9),
+    ``Xddot_s`` (3) [px/s^2] ``= diag(fb) (J_v Xddot_V + Jdot_v(X_V, Xdot_V) Xdot_V)``.
+
+    Stateless, direct feedthrough; each output declares only the inputs it reads. The
+    camera's safety against the workspace is the caller's to check
+    (``virtual_camera.require_safe_design``); at a depth singularity the math raises.
+    """
+
+    def __init__(self, camera: vc.VirtualCamera):
+        super().__init__()
+        self._camera = camera
+        self._R_VCl = np.asarray(camera.R_VCl, dtype=float).reshape(3, 3)
+        self._p_Cl = self.DeclareVectorInputPort("p_Cl", 3)
+        self._v_Cl = self.DeclareVectorInputPort("v_Cl", 3)
+        self._a_Cl = self.DeclareVectorInputPort("a_Cl", 3)
+        p, v, a = (self.input_port_ticket(port.get_index()) for port in (
+            self._p_Cl, self._v_Cl, self._a_Cl))
+        self.DeclareVectorOutputPort("X_V", 3, self._calc_X_V, prerequisites_of_calc={p})
+        self.DeclareVectorOutputPort(
+            "Xdot_V", 3, self._calc_Xdot_V, prerequisites_of_calc={v}
+        )
+        self.DeclareVectorOutputPort("X_s", 3, self._calc_X_s, prerequisites_of_calc={p})
+        self.DeclareVectorOutputPort(
+            "Xdot_s", 3, self._calc_Xdot_s, prerequisites_of_calc={p, v}
+        )
+        self.DeclareVectorOutputPort(
+            "Xddot_s", 3, self._calc_Xddot_s, prerequisites_of_calc={p, v, a}
+        )
+
+    def _X_V(self, context) -> np.ndarray:
+        return vc.reorient(self._R_VCl, self._p_Cl.Eval(context))  # eq. 2
+
+    def _Xdot_V(self, context) -> np.ndarray:
+        return vc.reorient(self._R_VCl, self._v_Cl.Eval(context))  # d/dt eq. 2
+
+    def _calc_X_V(self, context, output):
+        output.SetFromVector(self._X_V(context))
+
+    def _calc_Xdot_V(self, context, output):
+        output.SetFromVector(self._Xdot_V(context))
+
+    def _calc_X_s(self, context, output):
+        output.SetFromVector(vc.virtual_project(self._camera, self._X_V(context)))  # eq. 8
+
+    def _calc_Xdot_s(self, context, output):
+        X_V = self._X_V(context)
+        output.SetFromVector(vc.J_alpha(self._camera, X_V) @ self._Xdot_V(context))  # eq. 9
+
+    def _calc_Xddot_s(self, context, output):
+        Xddot_V = vc.reorient(self._R_VCl, self._a_Cl.Eval(context))
+        output.SetFromVector(
+            visual_acceleration(self._camera, self._X_V(context), self._Xdot_V(context), Xddot_V)
+        )
