@@ -1,0 +1,338 @@
+"""Virtual composite camera and the visual Jacobians, paper eqs. (2)-(13) with theta = 0.
+
+Paper -> code names (METHOD_NOTES items 2-5):
+
+- ``R_V^Cl`` -> ``R_VCl`` (eq. 2: ``X_V = R_VCl X_Cl``); ``R_Cl^b`` -> ``R_ClB``.
+- ``lambda, o11, o21, o22`` -> ``lam, o11, o21, o22`` [m]; ``f beta`` -> ``fb`` [px/m];
+  ``c_x, c_y`` -> ``cx, cy`` [px]. ``o12`` only enters ``y_v1``, which is not part of ``X_s``.
+- ``X_s = [x_v1, x_v2, y_v2]`` [px] (eq. 8 with theta = 0, footnote 7):
+  ``x_v1 = fb (x_V - o11)/(lam - y_V) + cx``, ``x_v2 = fb (y_V - o21)/(x_V + lam) + cx``,
+  ``y_v2 = fb (z_V - o22)/(x_V + lam) + cy``.
+  Virtual camera 1 looks along -y_V from ``y_V = lam`` (depth 1 = ``lam - y_V``); camera 2
+  looks along +x_V from ``x_V = -lam`` (depth 2 = ``x_V + lam``).
+- ``J_v`` (eq. 10), ``J_alpha = diag(fb) J_v`` (eq. 9), ``J_img = J_alpha R_VCl R_ClB``
+  (eq. 12), ``J_s = J_img J(q)`` (eq. 13).
+
+``det J_v = s / (d1^2 d2^3)`` with ``s = x_V (lam - o21) - y_V (lam + o11) + lam^2 + o11 o21``
+(:func:`singular_plane`, Remark 1 corrected, METHOD_NOTES item 4): ``J_v`` is singular on
+that vertical plane. The projection functions raise ValueError for a point with a
+non-positive depth (behind a virtual camera the model flips sign, which would reverse the
+control direction); :func:`virtual_depths` lets a caller check first.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+
+import numpy as np
+
+from stereo_vs.vision.projection import as_point_batch, require_rotation
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class VirtualCamera:
+    """User-defined parameters of the two virtual cameras (theta = 0).
+
+    Args:
+        lam: distance of each virtual camera from the origin of V along its axis [m], > 0.
+        o11: optical-centre offset of camera 1 along x_V [m].
+        o21: optical-centre offset of camera 2 along y_V [m].
+        o22: optical-centre offset of camera 2 along z_V [m].
+        fb: focal length times pixel scale, ``f beta`` [px/m], > 0.
+        cx, cy: principal point [px].
+        R_VCl: rotation from the left-camera frame to V (eq. 2); must be in SO(3).
+    """
+
+    lam: float
+    o11: float
+    o21: float
+    o22: float
+    fb: float
+    cx: float
+    cy: float
+    R_VCl: np.ndarray = dataclasses.field(default_factory=lambda: np.eye(3))
+
+    def __post_init__(self):
+        for name in ("lam", "o11", "o21", "o22", "fb", "cx", "cy"):
+            value = getattr(self, name)
+            if not math.isfinite(float(value)):
+                raise ValueError(f"VirtualCamera.{name} must be finite; got {value!r}")
+        if self.lam <= 0.0 or self.fb <= 0.0:
+            raise ValueError(f"lam and fb must be positive; got lam={self.lam}, fb={self.fb}")
+        object.__setattr__(self, "R_VCl", require_rotation(self.R_VCl, "R_VCl"))
+
+
+def reorient(R_VCl, p_Cl) -> np.ndarray:
+    """Eq. (2): ``X_V = R_VCl X_Cl`` [m], batched."""
+    R_VCl = np.asarray(R_VCl, dtype=float)
+    points, single = as_point_batch(p_Cl, 3, "p_Cl")
+    X_V = points @ R_VCl.T  # eq. 2
+    return X_V[0] if single else X_V
+
+
+def virtual_depths(camera: VirtualCamera, X_V) -> np.ndarray:
+    """Depths ``[lam - y_V, x_V + lam]`` [m] of a point in virtual cameras 1 and 2, batched."""
+    points, single = as_point_batch(X_V, 3, "X_V")
+    depths = np.column_stack([camera.lam - points[:, 1], points[:, 0] + camera.lam])
+    return depths[0] if single else depths
+
+
+def _checked_batch(camera: VirtualCamera, X_V) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
+    points, single = as_point_batch(X_V, 3, "X_V")
+    if not np.all(np.isfinite(points)):
+        raise ValueError("X_V must be finite")
+    d1 = camera.lam - points[:, 1]
+    d2 = points[:, 0] + camera.lam
+    if np.any(d1 <= 0.0) or np.any(d2 <= 0.0):
+        raise ValueError(
+            "X_V is not in front of both virtual cameras (need y_V < lam and x_V > -lam; "
+            f"lam = {camera.lam}); check the design with check_design"
+        )
+    return points, single, d1, d2
+
+
+def virtual_project(camera: VirtualCamera, X_V) -> np.ndarray:
+    """Eqs. (3)-(8) with theta = 0: ``X_V`` [m] -> ``X_s = [x_v1, x_v2, y_v2]`` [px], batched."""
+    points, single, d1, d2 = _checked_batch(camera, X_V)
+    x, y, z = points.T
+    X_s = np.column_stack(
+        [
+            camera.fb * (x - camera.o11) / d1 + camera.cx,  # eq. 6 (gamma1 = fb, gamma2 = 0)
+            camera.fb * (y - camera.o21) / d2 + camera.cx,  # eq. 5, first row
+            camera.fb * (z - camera.o22) / d2 + camera.cy,  # eq. 5, second row
+        ]
+    )
+    return X_s[0] if single else X_s
+
+
+def J_v(camera: VirtualCamera, X_V) -> np.ndarray:
+    """Eq. (10): ``d/dX_V`` of the normalised virtual coordinates, (3, 3) [1/m] (batch: (N,3,3))."""
+    points, single, d1, d2 = _checked_batch(camera, X_V)
+    x, y, z = points.T
+    J = np.zeros((points.shape[0], 3, 3))
+    J[:, 0, 0] = 1.0 / d1
+    J[:, 0, 1] = (x - camera.o11) / d1**2
+    J[:, 1, 0] = -(y - camera.o21) / d2**2
+    J[:, 1, 1] = 1.0 / d2
+    J[:, 2, 0] = -(z - camera.o22) / d2**2
+    J[:, 2, 2] = 1.0 / d2
+    return J[0] if single else J
+
+
+def J_alpha(camera: VirtualCamera, X_V) -> np.ndarray:
+    """Eq. (9): ``J_alpha = R_alpha J_v`` with ``R_alpha = diag(fb)`` [px/m]."""
+    return camera.fb * J_v(camera, X_V)
+
+
+def J_img(camera: VirtualCamera, X_V, R_ClB) -> np.ndarray:
+    """Eq. (12): ``J_img = J_alpha R_VCl R_ClB`` [px/m], maps base-frame velocity to X_s'."""
+    R_ClB = require_rotation(R_ClB, "R_ClB")
+    return J_alpha(camera, X_V) @ (camera.R_VCl @ R_ClB)
+
+
+def J_s(camera: VirtualCamera, X_V, R_ClB, J_q) -> np.ndarray:
+    """Eq. (13): ``J_s = J_img J(q)``, (3, n) [px/rad]; ``J_q`` is the 3 x n translational
+    Jacobian of the servoed point in the base frame [m/rad]."""
+    J_q = np.asarray(J_q, dtype=float)
+    if J_q.ndim != 2 or J_q.shape[0] != 3:
+        raise ValueError(f"J_q must be 3 x n; got {J_q.shape}")
+    return J_img(camera, X_V, R_ClB) @ J_q
+
+
+def J_v_dot(camera: VirtualCamera, X_V, Xdot_V) -> np.ndarray:
+    """Time derivative of eq. (10) along ``Xdot_V`` [m/s], (3, 3) [1/(m s)] (METHOD_NOTES 8)."""
+    points, single, d1, d2 = _checked_batch(camera, X_V)
+    rates, _ = as_point_batch(Xdot_V, 3, "Xdot_V")
+    if rates.shape != points.shape:
+        raise ValueError("X_V and Xdot_V must have the same shape")
+    x, y, z = points.T
+    xd, yd, zd = rates.T
+    # d1' = -y_V', d2' = x_V'
+    J = np.zeros((points.shape[0], 3, 3))
+    J[:, 0, 0] = yd / d1**2
+    J[:, 0, 1] = xd / d1**2 + 2.0 * (x - camera.o11) * yd / d1**3
+    J[:, 1, 0] = -yd / d2**2 + 2.0 * (y - camera.o21) * xd / d2**3
+    J[:, 1, 1] = -xd / d2**2
+    J[:, 2, 0] = -zd / d2**2 + 2.0 * (z - camera.o22) * xd / d2**3
+    J[:, 2, 2] = -xd / d2**2
+    return J[0] if single else J
+
+
+def singular_plane(camera: VirtualCamera, X_V):
+    """Remark 1 corrected: ``x_V (lam - o21) - y_V (lam + o11) + lam^2 + o11 o21`` [m^2].
+
+    Equals ``d1 d2 + (x_V - o11)(y_V - o21)``; ``det J_v`` is this over ``d1^2 d2^3``, so J_v is
+    singular exactly where it vanishes (any z_V). Batched; a float for a single point.
+    """
+    points, single = as_point_batch(X_V, 3, "X_V")
+    lam, o11, o21 = camera.lam, camera.o11, camera.o21
+    value = points[:, 0] * (lam - o21) - points[:, 1] * (lam + o11) + lam**2 + o11 * o21
+    return float(value[0]) if single else value
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class DesignReport:
+    """How a virtual camera behaves over a workspace box given in frame V.
+
+    Args:
+        min_abs_det_J_v: smallest |det J_v| over the sample grid (corners included) [1/m^3].
+        min_depth_1_m, min_depth_2_m: smallest ``lam - y_V`` and ``x_V + lam`` over the box [m].
+        singular_plane_meets_box: the plane ``det J_v = 0`` touches or crosses the box.
+        zero_depth_meets_box: a plane ``y_V = lam`` or ``x_V = -lam`` touches or crosses it.
+        X_s_min, X_s_max: range of X_s over the grid points in front of both cameras [px].
+        safe: no plane meets the box and both depth margins are at least ``min_depth_m``.
+        reason: "safe", or what is wrong.
+    """
+
+    min_abs_det_J_v: float
+    min_depth_1_m: float
+    min_depth_2_m: float
+    singular_plane_meets_box: bool
+    zero_depth_meets_box: bool
+    X_s_min: np.ndarray
+    X_s_max: np.ndarray
+    safe: bool
+    reason: str
+
+
+class UnsafeVirtualCameraError(ValueError):
+    """The virtual camera is singular or blind somewhere in the workspace box."""
+
+
+def _require_box(box_min_V, box_max_V) -> tuple[np.ndarray, np.ndarray]:
+    lo = np.asarray(box_min_V, dtype=float)
+    hi = np.asarray(box_max_V, dtype=float)
+    if lo.shape != (3,) or hi.shape != (3,) or not np.all(np.isfinite(lo) & np.isfinite(hi)):
+        raise ValueError("box_min_V and box_max_V must be finite 3-vectors [m]")
+    if np.any(lo > hi):
+        raise ValueError(f"box_min_V must not exceed box_max_V; got {lo} and {hi}")
+    return lo, hi
+
+
+def _box_corners(lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    return np.array(list(itertools.product(*zip(lo, hi, strict=True))))
+
+
+def _meets(values: np.ndarray) -> bool:
+    """An affine function meets the box iff its corner values do not share a strict sign."""
+    return not (np.all(values > 0.0) or np.all(values < 0.0))
+
+
+def check_design(
+    camera: VirtualCamera, box_min_V, box_max_V, min_depth_m: float = 0.05,
+    samples_per_axis: int = 9,
+) -> DesignReport:
+    """Checks a virtual camera against the workspace box ``[box_min_V, box_max_V]`` [m] in V.
+
+    The singular plane and the zero-depth planes are affine in X_V, so each meets the box iff
+    its value changes sign (or vanishes) over the 8 corners. |det J_v| and X_s are sampled on a
+    ``samples_per_axis^3`` grid that includes the corners.
+    """
+    lo, hi = _require_box(box_min_V, box_max_V)
+    if samples_per_axis < 2:
+        raise ValueError("samples_per_axis must be at least 2")
+    corners = _box_corners(lo, hi)
+    singular_meets = _meets(singular_plane(camera, corners))
+    depths = virtual_depths(camera, corners)
+    zero_depth_meets = _meets(depths[:, 0]) or _meets(depths[:, 1])
+    min_depth_1, min_depth_2 = camera.lam - hi[1], lo[0] + camera.lam
+
+    axes = [np.linspace(lo[k], hi[k], samples_per_axis) for k in range(3)]
+    grid = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+    grid_depths = virtual_depths(camera, grid)
+    in_front = grid[np.all(grid_depths > 0.0, axis=1)]
+    if in_front.shape[0]:
+        min_abs_det = float(np.min(np.abs(np.linalg.det(J_v(camera, in_front)))))
+        X_s = virtual_project(camera, in_front)
+        X_s_min, X_s_max = X_s.min(axis=0), X_s.max(axis=0)
+    else:
+        min_abs_det, X_s_min, X_s_max = 0.0, np.zeros(3), np.zeros(3)
+
+    problems = []
+    if singular_meets:
+        problems.append("the singular plane det J_v = 0 meets the workspace box")
+    if zero_depth_meets:
+        problems.append("a zero-depth plane (y_V = lam or x_V = -lam) meets the workspace box")
+    if min(min_depth_1, min_depth_2) < min_depth_m:
+        problems.append(
+            f"depth margins {min_depth_1:.4g} m, {min_depth_2:.4g} m are below {min_depth_m} m"
+        )
+    return DesignReport(
+        min_abs_det_J_v=min_abs_det,
+        min_depth_1_m=float(min_depth_1),
+        min_depth_2_m=float(min_depth_2),
+        singular_plane_meets_box=singular_meets,
+        zero_depth_meets_box=zero_depth_meets,
+        X_s_min=X_s_min,
+        X_s_max=X_s_max,
+        safe=not problems,
+        reason="; ".join(problems) if problems else "safe",
+    )
+
+
+def require_safe_design(camera: VirtualCamera, box_min_V, box_max_V, **kw) -> DesignReport:
+    """:func:`check_design`, raising :class:`UnsafeVirtualCameraError` with the reason if unsafe."""
+    report = check_design(camera, box_min_V, box_max_V, **kw)
+    if not report.safe:
+        raise UnsafeVirtualCameraError(f"unsafe virtual camera: {report.reason}")
+    return report
+
+
+def _smallest_safe_lam(lo, hi, o11, o21, min_depth_m) -> float:
+    """Smallest lam with positive singular-plane value at every corner and depth margins met.
+
+    At a corner, the plane value is ``lam^2 + lam (x - y) + o11 o21 - x o21 - y o11``; it is
+    positive beyond its largest real root.
+    """
+    bound = max(hi[1] + min_depth_m, -lo[0] + min_depth_m)
+    for x, y in itertools.product((lo[0], hi[0]), (lo[1], hi[1])):
+        b, c = x - y, o11 * o21 - x * o21 - y * o11
+        discriminant = b * b - 4.0 * c
+        if discriminant >= 0.0:
+            bound = max(bound, 0.5 * (-b + math.sqrt(discriminant)))
+    return bound
+
+
+def propose_virtual_camera(
+    box_min_V, box_max_V, image_size_px=(640, 480), margin: float = 1.5, R_VCl=None,
+    min_depth_m: float = 0.05,
+) -> VirtualCamera:
+    """A virtual camera that is safe over the workspace box [m] (frame V) and fills the image.
+
+    ``o11, o21, o22`` are the box centre's x, y, z; ``lam`` is ``margin`` times the larger of
+    the box's largest |x_V|, |y_V| and the smallest lam that keeps the singular plane and the
+    zero-depth planes out of the box with ``min_depth_m`` depth margins; ``fb`` makes each X_s
+    component fit in the image (x_v1, x_v2 within the width, y_v2 within the height) with the
+    tightest one spanning it; ``cx, cy`` the image centre. The result is checked with
+    :func:`require_safe_design` before it is returned.
+    """
+    lo, hi = _require_box(box_min_V, box_max_V)
+    if not margin > 1.0:
+        raise ValueError(f"margin must exceed 1; got {margin}")
+    width, height = (float(s) for s in image_size_px)
+    if not (width > 0 and height > 0):
+        raise ValueError(f"image_size_px must be positive; got {image_size_px}")
+    centre = 0.5 * (lo + hi)
+    o11, o21, o22 = centre
+    extent = float(np.max(np.abs([lo[0], hi[0], lo[1], hi[1]])))
+    lam = margin * max(extent, _smallest_safe_lam(lo, hi, o11, o21, min_depth_m))
+
+    corners = _box_corners(lo, hi)
+    d1 = lam - corners[:, 1]
+    d2 = corners[:, 0] + lam
+    # normalised virtual coordinates are linear-fractional in X_V: extremes at the corners
+    spans = (
+        np.max(np.abs((corners[:, 0] - o11) / d1)) / (0.5 * width),
+        np.max(np.abs((corners[:, 1] - o21) / d2)) / (0.5 * width),
+        np.max(np.abs((corners[:, 2] - o22) / d2)) / (0.5 * height),
+    )
+    if max(spans) == 0.0:
+        raise ValueError("the workspace box has zero extent; nothing to fit in the image")
+    camera = VirtualCamera(
+        lam=lam, o11=o11, o21=o21, o22=o22, fb=1.0 / max(spans), cx=0.5 * width,
+        cy=0.5 * height, R_VCl=np.eye(3) if R_VCl is None else R_VCl,
+    )
+    require_safe_design(camera, lo, hi, min_depth_m=min_depth_m)
+    return camera
