@@ -1,0 +1,57 @@
+"""Joint friction and drive saturation of the TX90 (pure NumPy).
+
+The identified friction model (TX90_FACTS section 2c, S2 ``compute_fregFric``) is the
+torque the drive must supply to overcome friction:
+
+    tau_f = Fv v + Fc+        for v > 0
+    tau_f = Fv v - Fc-        for v < 0
+
+The viscous part ``Fv v`` is in the URDF (``<dynamics damping>``), so it is not here. The
+Coulomb part jumps at v = 0; a simulator wants it smooth, so it is regularised with
+``s = tanh(v / v_smooth)``:
+
+    tau_c(v) = s (Fc- + (Fc+ - Fc-) (1 + s) / 2)
+
+which tends to Fc+ for v >> v_smooth, to -Fc- for v << -v_smooth, is 0 at v = 0, is C-infinity,
+and is monotone in v whenever Fc+ < 3 Fc- and Fc- < 3 Fc+ (true for every TX90 joint).
+Its slope at v = 0 is (Fc+ + Fc-) / (2 v_smooth).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def coulomb_friction_torque(v, fc_positive, fc_negative, v_smooth: float = 0.02) -> np.ndarray:
+    """Smooth asymmetric Coulomb friction torque [N m], same sign as the joint velocity.
+
+    Args:
+        v: joint velocities [rad/s], shape (n,) (or broadcastable with the coefficients).
+        fc_positive: Fc+ >= 0, the magnitude for v > 0 [N m].
+        fc_negative: Fc- >= 0, the magnitude for v < 0 [N m].
+        v_smooth: regularisation velocity [rad/s] (> 0); below it the torque is ~linear.
+
+    Returns:
+        the torque friction takes from the drive (the actuator subtracts it from the motor
+        torque; an inverse-dynamics model adds it to the required torque).
+    """
+    if not v_smooth > 0.0:
+        raise ValueError(f"v_smooth must be > 0, got {v_smooth}")
+    fc_positive = np.asarray(fc_positive, dtype=float)
+    fc_negative = np.asarray(fc_negative, dtype=float)
+    if np.any(fc_positive < 0.0) or np.any(fc_negative < 0.0):
+        raise ValueError("Coulomb magnitudes must be >= 0 (the sign comes from v)")
+    s = np.tanh(np.asarray(v, dtype=float) / v_smooth)
+    return s * (fc_negative + (fc_positive - fc_negative) * 0.5 * (1.0 + s))
+
+
+def saturate_torque_command(tau_commanded, torque_limit) -> np.ndarray:
+    """The torque a TX90 drive applies for a command [N m]: clip to +-limit per joint.
+
+    A non-finite command entry is applied as zero torque on that joint (a real drive would
+    fault and brake; the simulation keeps running so the fault shows up in the logs as
+    ``torque_measured == 0`` instead of NaN propagating into the plant).
+    """
+    tau = np.asarray(tau_commanded, dtype=float)
+    limit = np.asarray(torque_limit, dtype=float)
+    return np.clip(np.where(np.isfinite(tau), tau, 0.0), -limit, limit)
