@@ -1,0 +1,152 @@
+"""On-line orientation estimate of the stereo rig, paper eq. (15) read by METHOD_NOTES item 6.
+
+Paper -> code names: dataset A (end-effector positions in O_b, from forward kinematics)
+-> ``p_B`` [m]; dataset B (the same points in O_Cl, from triangulation) -> ``p_Cl`` [m];
+``R_Cl^b`` -> ``R_ClB`` with ``p_Cl = R_ClB p_B + p_ClB``.
+
+With ``M = sum (A_i - C_A)(B_i - C_B)^T = U S V^T`` (eq. 15), the rotation taking base
+coordinates to camera coordinates is ``R_ClB = V diag(1, 1, det(V U^T)) U^T`` (the paper's
+printed ``U diag(1,1,det(U V^T)) V^T`` is its transpose, camera to base).
+
+A LeafSystem can keep a sliding window in a fixed-size state with the sufficient statistics
+``[n, sum A, sum B, sum A B^T (row-major), sum |A|^2, sum |B|^2]`` (:data:`STATS_SIZE` = 18):
+add a pair with weight +1, remove the oldest with weight -1.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+
+from stereo_vs.vision.projection import as_point_batch
+
+STATS_SIZE = 18
+_N, _SUM_A, _SUM_B, _SUM_AB, _SUM_AA, _SUM_BB = 0, slice(1, 4), slice(4, 7), slice(7, 16), 16, 17
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class KabschResult:
+    """Least-squares rigid fit ``p_Cl ~ R_ClB p_B + p_ClB``.
+
+    Args:
+        R_ClB: rotation base -> left camera (identity when not ok).
+        p_ClB: translation [m] (zero when not ok).
+        residual_rms_m: RMS of ``|R_ClB p_B + p_ClB - p_Cl|`` over the points [m] (inf if not ok).
+        singular_values: singular values of ``M / n`` [m^2] (zeros if they cannot be formed).
+        ok: the fit is meaningful (at least 3 finite points spanning a plane).
+        reason: "ok", or why the fit was refused.
+    """
+
+    R_ClB: np.ndarray
+    p_ClB: np.ndarray
+    residual_rms_m: float
+    singular_values: np.ndarray
+    ok: bool
+    reason: str
+
+
+def _refused(reason: str, singular_values=None) -> KabschResult:
+    values = np.zeros(3) if singular_values is None else singular_values
+    return KabschResult(np.eye(3), np.zeros(3), math.inf, values, False, reason)
+
+
+def _fit(n, mean_A, mean_B, M, sum_sq_centred, min_spread_m) -> KabschResult:
+    """Eq. (15) from the centred cross-covariance ``M`` (sum, not mean) of ``n`` pairs."""
+    U, S, Vt = np.linalg.svd(M / n)
+    if S[1] < min_spread_m**2:
+        return _refused(
+            f"points do not span a plane: second singular value of M/n is {S[1]:.3g} m^2 "
+            f"< {min_spread_m**2:.3g} m^2 (min_spread_m = {min_spread_m} m)",
+            S,
+        )
+    V = Vt.T
+    D = np.diag([1.0, 1.0, np.sign(np.linalg.det(V @ U.T))])
+    R_ClB = V @ D @ U.T  # eq. 15, corrected (METHOD_NOTES item 6)
+    p_ClB = mean_B - R_ClB @ mean_A
+    # sum |R a - b|^2 = sum |a|^2 + sum |b|^2 - 2 tr(R M) over centred a, b; tr(R M) = tr(D S) n
+    squared = sum_sq_centred - 2.0 * n * float(S @ np.diag(D))
+    residual = math.sqrt(max(squared, 0.0) / n)
+    return KabschResult(R_ClB, p_ClB, residual, S, True, "ok")
+
+
+def kabsch_R_ClB(p_B, p_Cl, min_spread_m: float = 0.02) -> KabschResult:
+    """Fits ``R_ClB`` (eq. 15) to pairs of the same points in the base and camera frames [m].
+
+    Never raises on data: fewer than 3 pairs, non-finite values, or points that do not span a
+    plane (second singular value of ``M/n`` below ``min_spread_m^2``) give ``ok = False`` with
+    ``R_ClB = I`` and the reason.
+    """
+    A, _ = as_point_batch(p_B, 3, "p_B")
+    B, _ = as_point_batch(p_Cl, 3, "p_Cl")
+    if A.shape != B.shape:
+        raise ValueError(f"p_B and p_Cl must have the same shape; got {A.shape}, {B.shape}")
+    n = A.shape[0]
+    if n < 3:
+        return _refused(f"need at least 3 point pairs, got {n}")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        return _refused("non-finite point data")
+    mean_A, mean_B = A.mean(axis=0), B.mean(axis=0)
+    a, b = A - mean_A, B - mean_B
+    M = a.T @ b  # eq. 15: sum (A_i - C_A)(B_i - C_B)^T
+    return _fit(n, mean_A, mean_B, M, float(np.sum(a * a) + np.sum(b * b)), min_spread_m)
+
+
+def kabsch_stats_add(stats, p_B, p_Cl, weight=1.0) -> np.ndarray:
+    """Returns ``stats`` with the pairs added (``weight = -1`` removes them); batched.
+
+    ``stats`` is a length-:data:`STATS_SIZE` vector (start from ``np.zeros(STATS_SIZE)``).
+    ``weight`` is a scalar or one per pair. Raises ValueError on non-finite pairs: they could
+    never be removed again and would poison the window.
+    """
+    stats = np.array(stats, dtype=float)
+    if stats.shape != (STATS_SIZE,):
+        raise ValueError(f"stats must have length {STATS_SIZE}; got shape {stats.shape}")
+    A, _ = as_point_batch(p_B, 3, "p_B")
+    B, _ = as_point_batch(p_Cl, 3, "p_Cl")
+    if A.shape != B.shape:
+        raise ValueError(f"p_B and p_Cl must have the same shape; got {A.shape}, {B.shape}")
+    w = np.broadcast_to(np.asarray(weight, dtype=float), (A.shape[0],))
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.all(np.isfinite(w))):
+        raise ValueError("kabsch_stats_add: point pairs and weights must be finite")
+    stats[_N] += w.sum()
+    stats[_SUM_A] += w @ A
+    stats[_SUM_B] += w @ B
+    stats[_SUM_AB] += np.einsum("k,ki,kj->ij", w, A, B).reshape(9)
+    stats[_SUM_AA] += w @ np.sum(A * A, axis=1)
+    stats[_SUM_BB] += w @ np.sum(B * B, axis=1)
+    return stats
+
+
+def kabsch_from_stats(stats, min_spread_m: float = 0.02) -> KabschResult:
+    """:func:`kabsch_R_ClB` from sufficient statistics (same result on the same points)."""
+    stats = np.asarray(stats, dtype=float)
+    if stats.shape != (STATS_SIZE,):
+        raise ValueError(f"stats must have length {STATS_SIZE}; got shape {stats.shape}")
+    if not np.all(np.isfinite(stats)):
+        return _refused("non-finite statistics")
+    n = stats[_N]
+    if n < 3.0 - 1e-9:
+        return _refused(f"need at least 3 point pairs, got {n:g}")
+    mean_A, mean_B = stats[_SUM_A] / n, stats[_SUM_B] / n
+    M = stats[_SUM_AB].reshape(3, 3) - n * np.outer(mean_A, mean_B)  # eq. 15, expanded
+    sum_sq_centred = stats[_SUM_AA] - n * mean_A @ mean_A + stats[_SUM_BB] - n * mean_B @ mean_B
+    return _fit(n, mean_A, mean_B, M, float(sum_sq_centred), min_spread_m)
+
+
+def point_residual(result: KabschResult, p_B, p_Cl):
+    """``|R_ClB p_B + p_ClB - p_Cl|`` [m] for new pairs (float for one pair), to detect a
+    moved rig. ``inf`` when ``result.ok`` is False (there is no fit to compare with); raises
+    ValueError on non-finite pairs."""
+    A, single = as_point_batch(p_B, 3, "p_B")
+    B, _ = as_point_batch(p_Cl, 3, "p_Cl")
+    if A.shape != B.shape:
+        raise ValueError(f"p_B and p_Cl must have the same shape; got {A.shape}, {B.shape}")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+        raise ValueError("point_residual: point pairs must be finite")
+    if not result.ok:
+        residual = np.full(A.shape[0], np.inf)
+    else:
+        residual = np.linalg.norm(A @ result.R_ClB.T + result.p_ClB - B, axis=1)
+    return float(residual[0]) if single else residual
