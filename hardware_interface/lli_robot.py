@@ -1,0 +1,228 @@
+"""The TX90 behind the LLI bridge, as a Drake LeafSystem with the simulated station's ports.
+
+``LliRobot`` runs one bridge cycle per ``cycle_s`` (``hardware_interface/PROTOCOL.md``):
+drain every pending status datagram without blocking, keep the newest valid one, then send
+exactly one command. Its ports match the simulated station's robot, so the ``controller``
+Diagram is wired to it unchanged.
+
+Safety behaviour (each case tested):
+- watchdog: when the newest valid status is older than ``watchdog_cycles`` cycles (or none
+  has arrived yet), ``available = 0`` and the command's mode is HOLD with zero torques, until
+  a fresh status returns;
+- a non-finite entry in ``tx90.torque_commanded`` -> HOLD with zero torques, counted;
+- an entry beyond ``torque_limit`` -> saturated to the limit, counted (the robot would clip
+  it too; no command beyond the limits ever leaves the host);
+- ``tx90.torque_commanded`` not connected -> HOLD (a monitoring-only configuration).
+
+State: everything received and every counter lives in the Context's discrete state, updated
+by the periodic discrete update. The one exception is the UDP socket, an external
+resource held by this object (as Drake's LCM systems hold their LCM instance): all Contexts
+of one ``LliRobot`` share it, and the update callback performs network I/O, so evaluate that
+event only from the one Simulator driving the robot. Publish events at time t see the state
+before the updates at t, so the command is sent inside the update that computed it
+(otherwise every command would leave one cycle late).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import BasicVector, LeafSystem
+
+from hardware_interface import protocol
+from hardware_interface.endpoints import (
+    Address,
+    RejectionCounters,
+    UdpEndpoint,
+    normalise_address,
+    screen_all,
+)
+
+# Layout of the ``robot_status`` output (one float each; counters are exact integers).
+ROBOT_STATUS_FIELDS = (
+    "available",  # 1 when the newest valid status is at most watchdog_cycles old
+    "age_cycles",  # cycles since the newest valid status was accepted
+    "flags",  # protocol.StatusFlag bits of the newest valid status
+    "robot_time",  # the robot's clock in that status [s]
+    "status_sequence",  # its sequence (0: none yet)
+    "command_echo",  # the last command sequence the robot reported accepting
+    "status_cycle",  # command sequence of the cycle that accepted it
+    "command_sequence",  # sequence of the last command sent (0: none yet)
+    "command_mode",  # protocol.Mode of that command
+    "statuses_accepted",
+    "non_finite_torque_inputs",  # cycles whose torque input had a NaN/inf (-> HOLD)
+    "saturated_torque_inputs",  # TORQUE commands clipped to the limit
+    "unsent_commands",  # sends the kernel refused (would block)
+) + tuple(f"rejected_{name}" for name in RejectionCounters.FIELDS)
+ROBOT_STATUS = {name: i for i, name in enumerate(ROBOT_STATUS_FIELDS)}
+
+
+def robot_status_dict(vector) -> dict[str, float]:
+    """The ``robot_status`` port value as ``{field: value}``."""
+    vector = np.asarray(vector, dtype=float).reshape(len(ROBOT_STATUS_FIELDS))
+    return dict(zip(ROBOT_STATUS_FIELDS, vector.tolist(), strict=True))
+
+
+def choose_command(torque_input, available: bool, torque_limit):
+    """The command of one cycle: ``(mode, torque, non_finite, saturated)``.
+
+    ``torque_input`` is None when the input port is not connected. Unavailable robot,
+    missing or non-finite input -> HOLD with zero torques; otherwise TORQUE with the input
+    clipped to ``+-torque_limit`` [N m].
+    """
+    zero = (0.0,) * protocol.JOINTS
+    if torque_input is None:
+        return protocol.Mode.HOLD, zero, False, False
+    torque = np.asarray(torque_input, dtype=float).reshape(protocol.JOINTS)
+    if not np.all(np.isfinite(torque)):
+        return protocol.Mode.HOLD, zero, True, False
+    if not available:
+        return protocol.Mode.HOLD, zero, False, False
+    limit = np.asarray(torque_limit, dtype=float)
+    saturated = bool(np.any(np.abs(torque) > limit))
+    clipped = np.clip(torque, -limit, limit)
+    return protocol.Mode.TORQUE, tuple(clipped.tolist()), False, saturated
+
+
+class LliRobot(LeafSystem):
+    """The TX90 over the UDP bridge of ``PROTOCOL.md``.
+
+    .. pydrake_system::
+
+        name: LliRobot
+        input_ports:
+        - tx90.torque_commanded
+        output_ports:
+        - tx90.position_measured
+        - tx90.velocity_measured
+        - tx90.torque_measured
+        - robot_status
+
+    Ports: ``tx90.torque_commanded`` (6) [N m]; ``tx90.position_measured`` (6) [rad],
+    ``tx90.velocity_measured`` (6) [rad/s], ``tx90.torque_measured`` (6) [N m] from the
+    newest valid status (zeros until one arrives, with ``available = 0``); ``robot_status``
+    laid out by :data:`ROBOT_STATUS_FIELDS`. All outputs are state output ports (ZOH).
+
+    Args:
+        robot_address: the robot's ``(host, port)``; commands go there, and only status
+            datagrams from there are accepted.
+        session_id: the session id of both ends (u32).
+        cycle_s: bridge period [s] (4 ms as public CS8C clients run; 1 ms as in the paper).
+        watchdog_cycles: a status older than this many cycles makes the robot unavailable.
+        torque_limit: per-joint limits [N m], default the TX90's.
+        bind: local ``(host, port)`` of the socket.
+        allow_remote: required for a robot that is not on 127.0.0.0/8.
+    """
+
+    def __init__(self, robot_address: Address, session_id: int, cycle_s: float = 0.004,
+                 watchdog_cycles: int = 5, torque_limit=protocol.TX90_TORQUE_LIMIT,
+                 bind: Address = ("127.0.0.1", 0), *, allow_remote: bool = False):
+        super().__init__()
+        if not (math.isfinite(cycle_s) and cycle_s > 0.0):
+            raise ValueError(f"cycle_s must be positive, got {cycle_s}")
+        if int(watchdog_cycles) != watchdog_cycles or watchdog_cycles < 1:
+            raise ValueError(f"watchdog_cycles must be an integer >= 1, got {watchdog_cycles}")
+        self._torque_limit = protocol.check_torque_limit_values(torque_limit)
+        self._session_id = protocol.check_u32("session_id", session_id)
+        self._robot_address = normalise_address(robot_address)
+        self._watchdog_cycles = int(watchdog_cycles)
+        self._cycle_s = float(cycle_s)
+
+        joints = protocol.JOINTS
+        self._torque_commanded = self.DeclareVectorInputPort(
+            "tx90.torque_commanded", BasicVector(joints))
+        self._q = self.DeclareDiscreteState(joints)
+        self._v = self.DeclareDiscreteState(joints)
+        self._tau = self.DeclareDiscreteState(joints)
+        status = np.zeros(len(ROBOT_STATUS_FIELDS))
+        status[ROBOT_STATUS["command_mode"]] = float(protocol.Mode.HOLD)
+        self._status = self.DeclareDiscreteState(status)
+        self.DeclareStateOutputPort("tx90.position_measured", self._q)
+        self.DeclareStateOutputPort("tx90.velocity_measured", self._v)
+        self.DeclareStateOutputPort("tx90.torque_measured", self._tau)
+        self.DeclareStateOutputPort("robot_status", self._status)
+        self.DeclarePeriodicDiscreteUpdateEvent(self._cycle_s, 0.0, self._cycle)
+
+        # The external resource (see the module docstring); opened last so that a bad
+        # argument above leaves no socket behind.
+        self._endpoint = UdpEndpoint(bind, self._robot_address, allow_remote=allow_remote)
+
+    @property
+    def address(self) -> Address:
+        """The local ``(ip, port)`` the commands leave from (the robot answers there)."""
+        return self._endpoint.address
+
+    @property
+    def cycle_s(self) -> float:
+        return self._cycle_s
+
+    @property
+    def watchdog_cycles(self) -> int:
+        return self._watchdog_cycles
+
+    def _cycle(self, context, discrete_state):
+        status = context.get_discrete_state(self._status).value().copy()
+        S = ROBOT_STATUS
+        rejected = slice(S["rejected_" + RejectionCounters.FIELDS[0]], len(status))
+
+        # 1. Receive: every pending status, newest valid one wins.
+        screening = screen_all(
+            self._endpoint.receive_all(), protocol.decode_status,
+            session_id=self._session_id, newest_sequence=int(status[S["status_sequence"]]),
+            counters=RejectionCounters.from_values(status[rejected]),
+            expected_sender=self._robot_address,
+        )
+        status[rejected] = screening.counters.as_tuple()
+        sequence = int(status[S["command_sequence"]]) + 1
+        newest = screening.newest
+        if newest is not None:
+            discrete_state.set_value(self._q, newest.q)
+            discrete_state.set_value(self._v, newest.qdot)
+            discrete_state.set_value(self._tau, newest.torque)
+            status[S["flags"]] = int(newest.flags)
+            status[S["robot_time"]] = newest.robot_time
+            status[S["status_sequence"]] = newest.sequence
+            status[S["command_echo"]] = newest.command_echo
+            status[S["status_cycle"]] = sequence
+            status[S["statuses_accepted"]] += screening.accepted
+
+        # 2. Watchdog.
+        age = sequence - int(status[S["status_cycle"]])
+        available = status[S["statuses_accepted"]] > 0 and age <= self._watchdog_cycles
+        status[S["age_cycles"]] = age
+        status[S["available"]] = float(available)
+
+        # 3. Send one command.
+        port = self._torque_commanded
+        torque_input = port.Eval(context) if port.HasValue(context) else None
+        mode, torque, non_finite, saturated = choose_command(
+            torque_input, available, self._torque_limit)
+        command = protocol.Command(self._session_id, sequence, mode, torque)
+        if not self._endpoint.send(protocol.encode_command(command, self._torque_limit)):
+            status[S["unsent_commands"]] += 1
+        status[S["command_sequence"]] = sequence
+        status[S["command_mode"]] = float(mode)
+        status[S["non_finite_torque_inputs"]] += non_finite
+        status[S["saturated_torque_inputs"]] += saturated
+        discrete_state.set_value(self._status, status)
+
+    def send_stop(self, context) -> bool:
+        """Sends one STOP command (sequence after the last sent); for shutdown.
+
+        Does not modify ``context``: the session is over once STOP is sent.
+        """
+        status = context.get_discrete_state(self._status).value()
+        sequence = int(status[ROBOT_STATUS["command_sequence"]]) + 1
+        command = protocol.Command(self._session_id, sequence, protocol.Mode.STOP)
+        return self._endpoint.send(protocol.encode_command(command, self._torque_limit))
+
+    def close(self) -> None:
+        """Closes the socket; the system must not be simulated afterwards."""
+        self._endpoint.close()
+
+    def __enter__(self) -> LliRobot:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()

@@ -1,0 +1,126 @@
+"""The network tracker as a Drake camera source: UDP tracker frames -> stereo pixel ports.
+
+``TrackerReceiver`` polls its socket every ``period_s`` without blocking; the newest valid
+tracker frame (``hardware_interface/PROTOCOL.md`` section 3) wins and is held (ZOH) on the
+``{marker}_stereo_pixels`` ports in the layout of :mod:`stereo_vs.measurement`, exactly as
+the simulated camera systems output it. Foreign, corrupt, duplicate and reordered frames are
+rejected and counted on ``tracker_status``. Until the first frame both markers read
+invalid (all zeros).
+
+Capture times are passed through unchanged: the tracker must stamp them in the clock of
+the Simulator driving the controller (seconds since the session start).
+
+State: the held measurements and the counters live in the Context's discrete state; the
+UDP socket is the one external resource held by the object (see ``lli_robot.py``).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+from hardware_interface import protocol
+from hardware_interface.endpoints import (
+    Address,
+    RejectionCounters,
+    UdpEndpoint,
+    normalise_address,
+    screen_all,
+)
+from stereo_vs import measurement
+
+# Layout of the ``tracker_status`` output.
+TRACKER_STATUS_FIELDS = (
+    "frames_accepted",
+    "frame_sequence",  # sequence of the newest accepted frame (0: none yet)
+    "age_periods",  # polling periods since it was accepted (counts from the start if none)
+) + tuple(f"rejected_{name}" for name in RejectionCounters.FIELDS)
+TRACKER_STATUS = {name: i for i, name in enumerate(TRACKER_STATUS_FIELDS)}
+
+
+def tracker_status_dict(vector) -> dict[str, float]:
+    """The ``tracker_status`` port value as ``{field: value}``."""
+    vector = np.asarray(vector, dtype=float).reshape(len(TRACKER_STATUS_FIELDS))
+    return dict(zip(TRACKER_STATUS_FIELDS, vector.tolist(), strict=True))
+
+
+class TrackerReceiver(LeafSystem):
+    """Stereo pixel measurements received from the network tracker.
+
+    .. pydrake_system::
+
+        name: TrackerReceiver
+        output_ports:
+        - target_stereo_pixels
+        - end_effector_stereo_pixels
+        - tracker_status
+
+    Ports: ``{marker}_stereo_pixels`` (8) [px, px, 0/1, s] per camera, left then right;
+    ``tracker_status`` laid out by :data:`TRACKER_STATUS_FIELDS`. State output ports (ZOH).
+
+    Args:
+        bind: local ``(host, port)`` the tracker sends to (port 0: pick one, see
+            :attr:`address`).
+        session_id: the only session accepted (u32).
+        period_s: polling period [s].
+        tracker_address: the only sender accepted, or None for any sender.
+        allow_remote: required to bind to anything but 127.0.0.0/8.
+    """
+
+    def __init__(self, bind: Address, session_id: int, period_s: float = 0.001,
+                 tracker_address: Address | None = None, *, allow_remote: bool = False):
+        super().__init__()
+        if not (math.isfinite(period_s) and period_s > 0.0):
+            raise ValueError(f"period_s must be positive, got {period_s}")
+        self._session_id = protocol.check_u32("session_id", session_id)
+        self._tracker_address = (
+            None if tracker_address is None else normalise_address(tracker_address)
+        )
+        self._markers = {}
+        for marker in measurement.MARKERS:
+            self._markers[marker] = self.DeclareDiscreteState(measurement.SIZE)
+            self.DeclareStateOutputPort(measurement.port_name(marker), self._markers[marker])
+        self._status = self.DeclareDiscreteState(len(TRACKER_STATUS_FIELDS))
+        self.DeclareStateOutputPort("tracker_status", self._status)
+        self.DeclarePeriodicDiscreteUpdateEvent(float(period_s), 0.0, self._poll)
+        # The external resource; opened last so that a bad argument leaves no socket behind.
+        self._endpoint = UdpEndpoint(bind, allow_remote=allow_remote)
+
+    @property
+    def address(self) -> Address:
+        """The local ``(ip, port)`` to send tracker frames to."""
+        return self._endpoint.address
+
+    def _poll(self, context, discrete_state):
+        status = context.get_discrete_state(self._status).value().copy()
+        S = TRACKER_STATUS
+        rejected = slice(S["rejected_" + RejectionCounters.FIELDS[0]], len(status))
+        screening = screen_all(
+            self._endpoint.receive_all(), protocol.decode_tracker,
+            session_id=self._session_id, newest_sequence=int(status[S["frame_sequence"]]),
+            counters=RejectionCounters.from_values(status[rejected]),
+            expected_sender=self._tracker_address,
+        )
+        status[rejected] = screening.counters.as_tuple()
+        frame = screening.newest
+        if frame is None:
+            status[S["age_periods"]] += 1
+        else:
+            for marker, index in self._markers.items():
+                discrete_state.set_value(index, frame.stereo_pixels(marker))
+            status[S["frames_accepted"]] += screening.accepted
+            status[S["frame_sequence"]] = frame.sequence
+            status[S["age_periods"]] = 0
+        discrete_state.set_value(self._status, status)
+
+    def close(self) -> None:
+        """Closes the socket; the system must not be simulated afterwards."""
+        self._endpoint.close()
+
+    def __enter__(self) -> TrackerReceiver:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
