@@ -47,6 +47,14 @@ class KabschResult:
     reason: str
 
 
+def _point_pairs(p_B, p_Cl) -> tuple[np.ndarray, np.ndarray, bool]:
+    A, single = as_point_batch(p_B, 3, "p_B")
+    B, _ = as_point_batch(p_Cl, 3, "p_Cl")
+    if A.shape != B.shape:
+        raise ValueError(f"p_B and p_Cl must have the same shape; got {A.shape}, {B.shape}")
+    return A, B, single
+
+
 def _refused(reason: str, singular_values=None) -> KabschResult:
     values = np.zeros(3) if singular_values is None else singular_values
     return KabschResult(np.eye(3), np.zeros(3), math.inf, values, False, reason)
@@ -78,10 +86,7 @@ def kabsch_R_ClB(p_B, p_Cl, min_spread_m: float = 0.02) -> KabschResult:
     plane (second singular value of ``M/n`` below ``min_spread_m^2``) give ``ok = False`` with
     ``R_ClB = I`` and the reason.
     """
-    A, _ = as_point_batch(p_B, 3, "p_B")
-    B, _ = as_point_batch(p_Cl, 3, "p_Cl")
-    if A.shape != B.shape:
-        raise ValueError(f"p_B and p_Cl must have the same shape; got {A.shape}, {B.shape}")
+    A, B, _ = _point_pairs(p_B, p_Cl)
     n = A.shape[0]
     if n < 3:
         return _refused(f"need at least 3 point pairs, got {n}")
@@ -103,10 +108,7 @@ def kabsch_stats_add(stats, p_B, p_Cl, weight=1.0) -> np.ndarray:
     stats = np.array(stats, dtype=float)
     if stats.shape != (STATS_SIZE,):
         raise ValueError(f"stats must have length {STATS_SIZE}; got shape {stats.shape}")
-    A, _ = as_point_batch(p_B, 3, "p_B")
-    B, _ = as_point_batch(p_Cl, 3, "p_Cl")
-    if A.shape != B.shape:
-        raise ValueError(f"p_B and p_Cl must have the same shape; got {A.shape}, {B.shape}")
+    A, B, _ = _point_pairs(p_B, p_Cl)
     w = np.broadcast_to(np.asarray(weight, dtype=float), (A.shape[0],))
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.all(np.isfinite(w))):
         raise ValueError("kabsch_stats_add: point pairs and weights must be finite")
@@ -139,10 +141,7 @@ def point_residual(result: KabschResult, p_B, p_Cl):
     """``|R_ClB p_B + p_ClB - p_Cl|`` [m] for new pairs (float for one pair), to detect a
     moved rig. ``inf`` when ``result.ok`` is False (there is no fit to compare with); raises
     ValueError on non-finite pairs."""
-    A, single = as_point_batch(p_B, 3, "p_B")
-    B, _ = as_point_batch(p_Cl, 3, "p_Cl")
-    if A.shape != B.shape:
-        raise ValueError(f"p_B and p_Cl must have the same shape; got {A.shape}, {B.shape}")
+    A, B, single = _point_pairs(p_B, p_Cl)
     if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
         raise ValueError("point_residual: point pairs must be finite")
     if not result.ok:

@@ -11,7 +11,8 @@ Paper -> code names (METHOD_NOTES items 2-5):
   Virtual camera 1 looks along -y_V from ``y_V = lam`` (depth 1 = ``lam - y_V``); camera 2
   looks along +x_V from ``x_V = -lam`` (depth 2 = ``x_V + lam``).
 - ``J_v`` (eq. 10), ``J_alpha = diag(fb) J_v`` (eq. 9), ``J_img = J_alpha R_VCl R_ClB``
-  (eq. 12), ``J_s = J_img J(q)`` (eq. 13).
+  (eq. 12), ``J_s = J_img J(q)`` (eq. 13); their time derivatives ``J_v_dot``,
+  ``visual_acceleration`` (X_s'') and ``visual_jacobian_rate`` (J_s') for qr'' (METHOD_NOTES 8).
 
 ``det J_v = s / (d1^2 d2^3)`` with ``s = x_V (lam - o21) - y_V (lam + o11) + lam^2 + o11 o21``
 (:func:`singular_plane`, Remark 1 corrected, METHOD_NOTES item 4): ``J_v`` is singular on
@@ -158,6 +159,28 @@ def J_v_dot(camera: VirtualCamera, X_V, Xdot_V) -> np.ndarray:
     J[:, 2, 0] = -zd / d2**2 + 2.0 * (z - camera.o22) * xd / d2**3
     J[:, 2, 2] = -xd / d2**2
     return J[0] if single else J
+
+
+def visual_acceleration(camera: VirtualCamera, X_V, Xdot_V, Xddot_V) -> np.ndarray:
+    """``Xddot_s = diag(fb) (J_v Xddot_V + Jdot_v Xdot_V)`` [px/s^2], the time derivative of
+    eq. (9) ``Xdot_s = J_alpha Xdot_V`` (single point; X_V [m], rates [m/s], [m/s^2])."""
+    Xdot_V = np.asarray(Xdot_V, dtype=float)
+    return J_alpha(camera, X_V) @ np.asarray(Xddot_V, dtype=float) + camera.fb * (
+        J_v_dot(camera, X_V, Xdot_V) @ Xdot_V
+    )
+
+
+def visual_jacobian_rate(camera: VirtualCamera, X_V, Xdot_V, R_ClB, J_q, Jdot_q) -> np.ndarray:
+    """``d/dt J_s = diag(fb) Jdot_v R_VCl R_ClB J_q + J_img Jdot_q``, (3, n), the time
+    derivative of eq. (13) with ``R_ClB`` held constant (the estimate is piecewise constant).
+
+    ``Jdot_q`` is ``d/dt J(q)`` [m/(rad s)] along the motion (METHOD_NOTES item 8).
+    """
+    J_q = np.asarray(J_q, dtype=float)
+    R_VB = camera.R_VCl @ require_rotation(R_ClB, "R_ClB")
+    return camera.fb * (J_v_dot(camera, X_V, Xdot_V) @ R_VB @ J_q) + J_s(
+        camera, X_V, R_ClB, Jdot_q
+    )
 
 
 def singular_plane(camera: VirtualCamera, X_V):

@@ -5,6 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from stereo_vs.vision.virtual_camera import (
+    J_alpha,
     J_img,
     J_s,
     J_v,
@@ -18,6 +19,8 @@ from stereo_vs.vision.virtual_camera import (
     singular_plane,
     virtual_depths,
     virtual_project,
+    visual_acceleration,
+    visual_jacobian_rate,
 )
 
 R_VCl = Rotation.from_euler("xyz", [0.3, -0.2, 0.5]).as_matrix()
@@ -84,6 +87,33 @@ def test_J_v_dot_matches_finite_differences_along_a_trajectory():
             2.0 * STEP
         )
         np.testing.assert_allclose(J_v_dot(CAMERA, X_V, Xdot_V), reference, rtol=1e-6, atol=1e-9)
+
+
+def test_visual_acceleration_and_jacobian_rate_match_finite_differences_in_time():
+    rng = np.random.default_rng(8)
+    R_ClB = Rotation.random(random_state=rng).as_matrix()
+    h = 1e-6  # [s]
+    for X0 in grid_points(3):
+        V, A = rng.normal(0.0, 0.5, 3), rng.normal(0.0, 2.0, 3)
+        J0, Jd = rng.normal(size=(3, 3)), rng.normal(size=(3, 3))
+
+        def X_V(t, X0=X0, V=V, A=A):
+            return X0 + V * t + 0.5 * A * t * t
+
+        def Xdot_s(t, V=V, A=A):  # eq. 9 along the trajectory
+            return J_alpha(CAMERA, X_V(t)) @ (V + A * t)
+
+        def J_s_of_t(t, J0=J0, Jd=Jd, R_ClB=R_ClB):
+            return J_s(CAMERA, X_V(t), R_ClB, J0 + Jd * t)
+
+        reference = (Xdot_s(h) - Xdot_s(-h)) / (2.0 * h)
+        np.testing.assert_allclose(
+            visual_acceleration(CAMERA, X0, V, A), reference, rtol=1e-6, atol=1e-6
+        )
+        reference = (J_s_of_t(h) - J_s_of_t(-h)) / (2.0 * h)
+        np.testing.assert_allclose(
+            visual_jacobian_rate(CAMERA, X0, V, R_ClB, J0, Jd), reference, rtol=1e-6, atol=1e-6
+        )
 
 
 def test_det_J_v_vanishes_exactly_on_the_singular_plane():
