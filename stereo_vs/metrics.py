@@ -1,0 +1,274 @@
+"""The run's numbers (``metrics.json``): pure NumPy over the log dict of ``stereo_vs.simulation``.
+
+Every metric is defined precisely in ``docs/metrics.md``; this module is the one place it is
+computed. The result is JSON-serialisable: Python floats, ints, bools and ``None`` where a
+metric is undefined (no perturbations, an empty window, a non-finite input); never NaN.
+
+Names: the task error is ``e(t) = |p_W_end_effector(t) - p_W_target(t)|`` (true positions,
+world frame) in mm; the visual error is ``|X_s(t) - X_s_desired(t)|`` in px.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+#: Log keys that come from the controller Diagram (``simulation.CONTROLLER_LOGS``); a
+#: non-finite value in any of them sets ``nan_detected``.
+CONTROLLER_OUTPUT_KEYS = (
+    "tau_commanded",
+    "R_ClB_estimate",
+    "X_s",
+    "X_s_desired",
+    "S_s_delta",
+    "mode",
+    "orientation_status",
+    "torque_status",
+    "Theta_hat",
+)
+
+# torque_status layout (stereo_vs.systems.torque_output): saturated ticks per joint, total
+# ticks, non-finite ticks; all cumulative since t = 0.
+_SATURATED = slice(0, 6)
+_TICKS = 6
+_NONFINITE = 7
+# orientation_status layout: valid, residual [m], points, restarts, reason.
+_RESTARTS = 3
+
+#: Every key :func:`compute_metrics` returns (the CLI test checks metrics.json against it).
+METRIC_KEYS = (
+    "steady_task_error_rms_mm",
+    "steady_visual_error_rms_px",
+    "final_task_error_mm",
+    "max_task_error_mm",
+    "peak_task_error_after_perturbation_mm",
+    "recovery_time_s",
+    "recovered",
+    "perturbations",
+    "max_torque_fraction",
+    "torque_limit_exceeded",
+    "torque_limits_lifted",
+    "saturation_fraction",
+    "saturation_fraction_per_joint",
+    "orientation_estimate_error_deg",
+    "orientation_restarts",
+    "time_in_hold_s",
+    "nan_detected",
+    "converged",
+    "evaluation_window_s",
+    "sim_time_s",
+    "wall_time_s",
+    "realtime_factor",
+)
+
+
+def _finite_or_none(x) -> float | None:
+    x = float(x)
+    return x if math.isfinite(x) else None
+
+
+def task_error_vectors_mm(log: dict) -> np.ndarray:
+    """(N, 3) ``p_W_end_effector - p_W_target`` [mm, world axes]."""
+    return 1000.0 * (np.asarray(log["p_W_end_effector"], float)
+                     - np.asarray(log["p_W_target"], float)).reshape(-1, 3)
+
+
+def visual_error_vectors_px(log: dict) -> np.ndarray:
+    """(N, 3) ``X_s - X_s_desired`` [px]."""
+    return (np.asarray(log["X_s"], float) - np.asarray(log["X_s_desired"], float)).reshape(-1, 3)
+
+
+def rotation_angle_deg(R_a, R_b) -> np.ndarray:
+    """Geodesic angle of ``R_a^T R_b`` [deg] for (..., 9) row-major or (..., 3, 3) inputs.
+
+    ``atan2(|vee(R - R^T)| / 2, (trace R - 1) / 2)``: accurate near 0 and near 180 deg, where
+    ``arccos`` of the trace loses digits. Non-finite inputs give NaN in that entry.
+    """
+    A = np.asarray(R_a, float).reshape(-1, 3, 3)
+    B = np.asarray(R_b, float).reshape(-1, 3, 3)
+    R = np.einsum("nji,njk->nik", A, B)  # A^T B
+    vee = np.stack([R[:, 2, 1] - R[:, 1, 2], R[:, 0, 2] - R[:, 2, 0], R[:, 1, 0] - R[:, 0, 1]],
+                   axis=-1)
+    cos = (np.trace(R, axis1=1, axis2=2) - 1.0) / 2.0
+    return np.degrees(np.arctan2(np.linalg.norm(vee, axis=-1) / 2.0, cos))
+
+
+def evaluation_window_mask(t, window_s: float) -> np.ndarray:
+    """Samples with ``t >= t[-1] - window_s`` (the whole run when it is shorter)."""
+    t = np.asarray(t, float)
+    if t.size == 0:
+        return np.zeros(0, bool)
+    return t >= t[-1] - float(window_s) - 1e-12
+
+
+def rms(values) -> float | None:
+    """Root mean square over the finite entries; ``None`` when there are none."""
+    x = np.asarray(values, float)
+    x = x[np.isfinite(x)]
+    if x.size == 0:
+        return None
+    return float(np.sqrt(np.mean(x * x)))
+
+
+def perturbation_segments(t, perturbation_times_s) -> list[tuple[float, float, np.ndarray]]:
+    """``(t_k, t_end_k, mask)`` per perturbation inside the run, sorted by time.
+
+    A segment runs from the perturbation to the next one (exclusive) or to the last sample
+    (inclusive). Perturbations after the last sample have no segment.
+    """
+    t = np.asarray(t, float)
+    if t.size == 0:
+        return []
+    times = sorted(float(p) for p in perturbation_times_s if float(p) <= t[-1])
+    out = []
+    for k, start in enumerate(times):
+        if k + 1 < len(times):
+            end = times[k + 1]
+            mask = (t >= start) & (t < end)
+        else:
+            end = float(t[-1])
+            mask = t >= start
+        out.append((start, end, mask))
+    return out
+
+
+def recovery_time(t, error, start: float, end: float, threshold: float) -> tuple[float, bool]:
+    """Time from ``start`` until ``error`` stays ``<= threshold`` up to the segment's end.
+
+    ``t``, ``error``: the segment's samples. A non-finite error counts as above the
+    threshold. Returns ``(time, recovered)``; never within the threshold at the last sample:
+    ``(end - start, False)``.
+    """
+    t = np.asarray(t, float)
+    within = np.isfinite(error) & (np.asarray(error, float) <= threshold)
+    if t.size == 0 or not within[-1]:
+        return float(end - start), False
+    outside = np.flatnonzero(~within)
+    first_stay = 0 if outside.size == 0 else outside[-1] + 1
+    return float(t[first_stay] - start), True
+
+
+def saturation_fractions(torque_status) -> tuple[float | None, list[float | None]]:
+    """(any-joint fraction, per-joint fractions) of controller ticks that saturated.
+
+    Per joint: exact, the last sample's saturated count over its total ticks. Any joint:
+    between two log samples the number of ticks with at least one joint saturated is at
+    least the largest per-joint increment (and at most min(sum of increments, ticks)); the
+    lower bound ``max_j increment_j`` is used, summed over samples. It is exact when the log
+    period equals the controller period or when the joints saturate at the same ticks.
+    """
+    status = np.asarray(torque_status, float).reshape(-1, 8)
+    if status.shape[0] == 0 or not np.all(np.isfinite(status[-1, : _TICKS + 1])):
+        return None, [None] * 6
+    ticks = status[-1, _TICKS]
+    if ticks <= 0:
+        return None, [None] * 6
+    per_joint = [float(c / ticks) for c in status[-1, _SATURATED]]
+    counts = np.vstack([np.zeros((1, 6)), status[:, _SATURATED]])
+    increments = np.clip(np.diff(counts, axis=0), 0.0, None)
+    any_joint = float(np.sum(np.max(increments, axis=1)) / ticks)
+    return min(any_joint, 1.0), per_joint
+
+
+def time_in_hold_s(t, mode) -> float:
+    """Time with ``mode != TRACKING`` (0), each sample holding until the next one [s].
+
+    A non-finite mode counts as a hold (the supervisor reads it as HOLD_FAULT).
+    """
+    t = np.asarray(t, float)
+    mode = np.asarray(mode, float).reshape(-1)
+    if t.size < 2:
+        return 0.0
+    holding = ~(np.isfinite(mode[:-1]) & (mode[:-1] == 0.0))
+    return float(np.sum(np.diff(t)[holding]))
+
+
+def nan_detected(log: dict) -> bool:
+    """Any non-finite value in a logged controller output, or a counted non-finite torque."""
+    for key in CONTROLLER_OUTPUT_KEYS:
+        if key in log and not np.all(np.isfinite(np.asarray(log[key], float))):
+            return True
+    status = np.asarray(log.get("torque_status", np.zeros((0, 8))), float).reshape(-1, 8)
+    return bool(status.shape[0] > 0 and status[-1, _NONFINITE] > 0)
+
+
+def compute_metrics(log: dict, scenario, wall_time_s: float, sim_time_s: float | None = None
+                    ) -> dict:
+    """The metrics of one run (``docs/metrics.md``), JSON-serialisable, never NaN.
+
+    Args:
+        log: the dict of ``stereo_vs.simulation.collect_log`` (N samples).
+        scenario: the run's ``Scenario`` (reads ``evaluation`` and
+            ``robot.torque_limits_lifted``).
+        wall_time_s: wall-clock time of the simulation [s].
+        sim_time_s: simulated time [s]; defaults to the last log sample's time.
+    """
+    evaluation = scenario.evaluation
+    t = np.asarray(log["t"], float).reshape(-1)
+    if sim_time_s is None:
+        sim_time_s = float(t[-1]) if t.size else 0.0
+    e = np.linalg.norm(task_error_vectors_mm(log), axis=1)
+    e_visual = np.linalg.norm(visual_error_vectors_px(log), axis=1)
+    window = evaluation_window_mask(t, evaluation.window_s)
+    steady = rms(e[window])
+    nan = nan_detected(log)
+
+    perturbations = []
+    for start, end, mask in perturbation_segments(t, evaluation.perturbation_times_s):
+        finite = e[mask][np.isfinite(e[mask])]
+        peak = float(np.max(finite)) if finite.size else None
+        if steady is None:
+            recovery, recovered = None, None
+        else:
+            recovery, recovered = recovery_time(t[mask], e[mask], start, end, 2.0 * steady)
+        perturbations.append({"time_s": start, "peak_task_error_mm": peak,
+                              "recovery_time_s": recovery, "recovered": recovered})
+    peaks = [p["peak_task_error_mm"] for p in perturbations if p["peak_task_error_mm"] is not None]
+    recoveries = [p["recovery_time_s"] for p in perturbations if p["recovery_time_s"] is not None]
+    recovered_flags = [p["recovered"] for p in perturbations if p["recovered"] is not None]
+
+    tau = np.abs(np.asarray(log["tau_commanded"], float).reshape(-1, 6))
+    limit = np.asarray(log["torque_limit"], float).reshape(6)
+    fraction = tau / limit
+    fraction = fraction[np.isfinite(fraction)]
+    max_torque_fraction = float(np.max(fraction)) if fraction.size else None
+    saturation, saturation_per_joint = saturation_fractions(log["torque_status"])
+
+    R_est = np.asarray(log["R_ClB_estimate"], float).reshape(-1, 9)
+    R_true = np.asarray(log["R_ClB_true"], float).reshape(-1, 9)
+    orientation_error = (_finite_or_none(rotation_angle_deg(R_est[-1], R_true[-1])[0])
+                         if R_est.shape[0] else None)
+    status = np.asarray(log["orientation_status"], float).reshape(-1, 5)
+    restarts = (int(status[-1, _RESTARTS])
+                if status.shape[0] and math.isfinite(status[-1, _RESTARTS]) else None)
+    finite_e = e[np.isfinite(e)]
+    wall = float(wall_time_s)
+
+    metrics = {
+        "steady_task_error_rms_mm": steady,
+        "steady_visual_error_rms_px": rms(e_visual[window]),
+        "final_task_error_mm": _finite_or_none(e[-1]) if e.size else None,
+        "max_task_error_mm": float(np.max(finite_e)) if finite_e.size else None,
+        "peak_task_error_after_perturbation_mm": max(peaks) if peaks else None,
+        "recovery_time_s": max(recoveries) if recoveries else None,
+        "recovered": all(recovered_flags) if recovered_flags else None,
+        "perturbations": perturbations,
+        "max_torque_fraction": max_torque_fraction,
+        "torque_limit_exceeded": bool(max_torque_fraction is not None
+                                      and max_torque_fraction > 1.0),
+        "torque_limits_lifted": bool(scenario.robot.torque_limits_lifted),
+        "saturation_fraction": saturation,
+        "saturation_fraction_per_joint": saturation_per_joint,
+        "orientation_estimate_error_deg": orientation_error,
+        "orientation_restarts": restarts,
+        "time_in_hold_s": time_in_hold_s(t, log["mode"]),
+        "nan_detected": nan,
+        "converged": bool(steady is not None and not nan
+                          and steady < evaluation.converged_task_error_mm),
+        "evaluation_window_s": float(evaluation.window_s),
+        "sim_time_s": float(sim_time_s),
+        "wall_time_s": wall,
+        "realtime_factor": float(sim_time_s) / wall if wall > 0 else None,
+    }
+    return metrics
