@@ -126,10 +126,11 @@ def physical_parameters(
     """
     structure = _plant_structure(plant)
     names = structure.physical_parameter_names if names is None else tuple(names)
-    if set(names) != set(structure.physical_parameter_names):
+    unknown = set(names) - set(structure.physical_parameter_names)
+    if unknown:
         raise ValueError(
-            "the plant's joints/bodies do not match the regressor's parameters: expected "
-            f"{sorted(names)}, the plant implies {sorted(structure.physical_parameter_names)}"
+            f"the plant's joints/bodies do not match the parameters {sorted(unknown)}; the "
+            f"plant implies {list(structure.physical_parameter_names)}"
         )
     context = plant.CreateDefaultContext() if context is None else context
     values: dict[str, float] = {}
@@ -235,16 +236,21 @@ def derive_symbolic_regressor(plant: MultibodyPlant) -> SymbolicRegressor:
     plant_sym.SetPositions(context, q)
     plant_sym.SetVelocities(context, np.full(n, sym.Expression(0.0)))
     no_forces = MultibodyForces_[sym.Expression](plant_sym)
-    # Eq. (17), term by term (see the module docstring).
+    # Eq. (17), term by term (see the module docstring). Element-wise Python arithmetic:
+    # NumPy ufuncs on object arrays raise spurious floating-point warnings here.
     M_qr_ddot = plant_sym.CalcInverseDynamics(context, qr_ddot, no_forces)
-    G = -plant_sym.CalcGravityGeneralizedForces(context)
-    plant_sym.SetVelocities(context, qdot + qr_dot)
+    tau_g = plant_sym.CalcGravityGeneralizedForces(context)
+    plant_sym.SetVelocities(context, [v + w for v, w in zip(qdot, qr_dot, strict=True)])
     bias_plus = plant_sym.CalcBiasTerm(context)
-    plant_sym.SetVelocities(context, qdot - qr_dot)
+    plant_sym.SetVelocities(context, [v - w for v, w in zip(qdot, qr_dot, strict=True)])
     bias_minus = plant_sym.CalcBiasTerm(context)
-    C_qr_dot = (bias_plus - bias_minus) / 4.0
-    B_qr_dot = np.array([b * w for b, w in zip(damping, qr_dot, strict=True)])
-    f = M_qr_ddot + C_qr_dot + G + B_qr_dot
+    f = np.array([
+        M_qr_ddot[i]
+        + (bias_plus[i] - bias_minus[i]) / 4.0  # C(q, qdot) qr_dot, Christoffel form
+        - tau_g[i]  # G(q)
+        + damping[i] * qr_dot[i]  # B qr_dot
+        for i in range(n)
+    ])
 
     variables = [v for expression in phi.values() for v in expression.GetVariables()]
     unique_variables = list({v.get_id(): v for v in variables}.values())
@@ -687,6 +693,14 @@ def lumped_parameters(plant: MultibodyPlant, context=None, generated=None) -> np
     how the controller computes Theta_hat(0) from its nominal model.
     """
     module = _tx90_generated() if generated is None else generated
+    expected = set(module.PHYSICAL_PARAMETER_NAMES)
+    implied = set(_plant_structure(plant).physical_parameter_names)
+    if implied != expected:
+        raise ValueError(
+            "the plant's joints/bodies do not match the regressor's parameters: the plant "
+            f"implies {sorted(implied - expected)} extra and lacks {sorted(expected - implied)}"
+            " (the TX90 regressor needs make_tx90_plant(weld_wrist_at=...))"
+        )
     phi = physical_parameters(plant, context, module.PHYSICAL_PARAMETER_NAMES)
     return np.asarray(module.LUMPED_FROM_PHYSICAL) @ phi
 
