@@ -13,18 +13,6 @@ from pydrake.systems.framework import LeafSystem
 from stereo_vs.vision import virtual_camera as vc
 
 
-def visual_acceleration(camera: vc.VirtualCamera, X_V, Xdot_V, Xddot_V) -> np.ndarray:
-    """``Xddot_s = diag(fb) (J_v Xddot_V + Jdot_v Xdot_V)``, the time derivative of eq. 9.
-
-    Composes the library's ``J_alpha`` (eq. 9) and ``J_v_dot``; ``diag(fb)`` is R_alpha.
-    LOCAL HELPER, to move into ``stereo_vs/vision/virtual_camera.py`` (not this helper's
-    file) and be imported from there.
-    """
-    return vc.J_alpha(camera, X_V) @ Xddot_V + camera.fb * (
-        vc.J_v_dot(camera, X_V, Xdot_V) @ Xdot_V
-    )
-
-
 class VirtualCompositeCamera(LeafSystem):
     """Maps a point (and its rates) in the left camera frame to the 3D visual space.
 
@@ -96,5 +84,7 @@ class VirtualCompositeCamera(LeafSystem):
     def _calc_Xddot_s(self, context, output):
         Xddot_V = vc.reorient(self._R_VCl, self._a_Cl.Eval(context))
         output.SetFromVector(
-            visual_acceleration(self._camera, self._X_V(context), self._Xdot_V(context), Xddot_V)
+            vc.visual_acceleration(
+                self._camera, self._X_V(context), self._Xdot_V(context), Xddot_V
+            )
         )

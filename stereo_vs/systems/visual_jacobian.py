@@ -14,20 +14,6 @@ from pydrake.systems.framework import LeafSystem
 from stereo_vs.vision import virtual_camera as vc
 
 
-def visual_jacobian_rate(camera: vc.VirtualCamera, X_V, Xdot_V, R_ClB, J_q, Jdot_q) -> np.ndarray:
-    """``d/dt J_s = diag(fb) [Jdot_v R_VCl R_ClB J_q + J_v R_VCl R_ClB Jdot_q]`` (d/dt eq. 13).
-
-    ``R_ClB`` is treated as constant (the orientation estimate is piecewise constant).
-    The second term is eq. 13 with ``Jdot_q`` in place of ``J_q``.
-    LOCAL HELPER, to move into ``stereo_vs/vision/virtual_camera.py`` (not this helper's
-    file) and be imported from there.
-    """
-    R_VB = np.asarray(camera.R_VCl, dtype=float) @ R_ClB
-    return camera.fb * (vc.J_v_dot(camera, X_V, Xdot_V) @ R_VB @ J_q) + vc.J_s(
-        camera, X_V, R_ClB, Jdot_q
-    )
-
-
 class VisualJacobian(LeafSystem):
     """Evaluates J_img, J_s and d/dt J_s at the measured X_V.
 
@@ -100,7 +86,7 @@ class VisualJacobian(LeafSystem):
         output.SetFromVector(J_s.reshape(3 * self._n))  # eq. 13
 
     def _calc_Jdot_s(self, context, output):
-        Jdot_s = visual_jacobian_rate(
+        Jdot_s = vc.visual_jacobian_rate(
             self._camera,
             self._X_V.Eval(context),
             self._Xdot_V.Eval(context),
