@@ -25,10 +25,15 @@ plus every body welded to it) gets one symbolic spatial inertia in that child bo
 (mass m, CoM c, unit inertia G about the body origin); the bodies welded to it get zero
 inertia. So the wrist weld angles of a 3-DOF model change only the numeric composite
 inertia of link_3 (hence Theta), never Y_r: one generated regressor serves every wrist
-angle. ``DecomposeLumpedParameters`` then writes the dynamics as W(x) alpha(phi); alpha is
-linear in the "physical" parameters phi = (m, h = m c, I_Bo = m G, J, b) per body/joint,
-so Theta = P phi with a constant matrix P. Columns of W that are linear combinations of
-others (found on random samples) are folded into the kept ones; m is the number left.
+angle. ``DecomposeLumpedParameters`` then writes the dynamics as W(x) alpha(phi) with
+w0 = 0 (checked); alpha is linear in the "physical" parameters phi = (m, h = m c,
+I_Bo = m G, J, b) per body/joint, alpha = P phi. The lumped alphas are not all independent
+(some W columns combine into others), so the regressor in phi, Y_phi = W P, is reduced to
+its base (identifiable) parameters by column-pivoted elimination on seeded random samples:
+Y_r = Y_phi[:, kept], Theta = T phi (T = identity on the kept physical parameters plus the
+exact kinematic combinations of the others, e.g. ``Iyy_link_2 + a2^2 m_link_3 + J_joint_2``).
+For the TX90 (joints 4-6 welded): 29 lumped columns, m = 19 base parameters (16 inertial,
+including the reflected inertias, and 3 dampings).
 
 Code generation. Every W entry is expanded with sin/cos substituted by symbols, rewritten
 as a finite Fourier series in the joint angles (sums of a cos(k.q) + b sin(k.q), k integer
