@@ -37,15 +37,27 @@ def as_point_batch(points, dim: int = 3, name: str = "points") -> tuple[np.ndarr
 
 
 def require_rotation(R, name: str = "R") -> np.ndarray:
-    """Returns ``R`` as a read-only (3, 3) float array; ValueError unless it is in SO(3)."""
+    """Returns ``R`` as a read-only (3, 3) float array; ValueError unless it is in SO(3).
+
+    Scalar arithmetic on purpose: this runs in 1 kHz callbacks, where numpy's per-call
+    overhead on 3x3 arrays dominates.
+    """
     R = np.array(R, dtype=float)
-    if R.shape != (3, 3) or not np.all(np.isfinite(R)):
-        raise ValueError(f"{name} must be a finite 3x3 matrix; got shape {R.shape}")
-    orthonormality_error = np.max(np.abs(R @ R.T - np.eye(3)))
-    if orthonormality_error > ROTATION_TOL or abs(np.linalg.det(R) - 1.0) > ROTATION_TOL:
+    if R.shape != (3, 3):
+        raise ValueError(f"{name} must be a 3x3 matrix; got shape {R.shape}")
+    a, b, c, d, e, f, g, h, i = R.ravel().tolist()
+    if not all(map(math.isfinite, (a, b, c, d, e, f, g, h, i))):
+        raise ValueError(f"{name} must be finite")
+    orthonormality_error = max(  # max |R R^T - I|, upper triangle
+        abs(a * a + b * b + c * c - 1.0), abs(d * d + e * e + f * f - 1.0),
+        abs(g * g + h * h + i * i - 1.0), abs(a * d + b * e + c * f),
+        abs(a * g + b * h + c * i), abs(d * g + e * h + f * i),
+    )
+    det = a * (e * i - f * h) - b * (d * i - f * g) + c * (d * h - e * g)
+    if orthonormality_error > ROTATION_TOL or abs(det - 1.0) > ROTATION_TOL:
         raise ValueError(
             f"{name} is not a proper rotation (|R R^T - I|max = {orthonormality_error:.3g}, "
-            f"det = {np.linalg.det(R):.6g})"
+            f"det = {det:.6g})"
         )
     R.setflags(write=False)
     return R

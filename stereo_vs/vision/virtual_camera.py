@@ -80,46 +80,70 @@ def virtual_depths(camera: VirtualCamera, X_V) -> np.ndarray:
     return depths[0] if single else depths
 
 
-def _checked_batch(camera: VirtualCamera, X_V) -> tuple[np.ndarray, bool, np.ndarray, np.ndarray]:
-    points, single = as_point_batch(X_V, 3, "X_V")
-    if not np.all(np.isfinite(points)):
-        raise ValueError("X_V must be finite")
-    d1 = camera.lam - points[:, 1]
-    d2 = points[:, 0] + camera.lam
-    if np.any(d1 <= 0.0) or np.any(d2 <= 0.0):
+def _coordinates(points_or_point, name: str = "X_V"):
+    """``(single, x, y, z)``: Python floats for a single point (numpy's per-call overhead
+    dominates 1 kHz callbacks), (N,) arrays for a batch. The formulas below accept either."""
+    points, single = as_point_batch(points_or_point, 3, name)
+    if single:
+        x, y, z = points[0].tolist()
+        finite = math.isfinite(x) and math.isfinite(y) and math.isfinite(z)
+    else:
+        x, y, z = points.T
+        finite = bool(np.isfinite(points).all())
+    if not finite:
+        raise ValueError(f"{name} must be finite")
+    return single, x, y, z
+
+
+def _checked(camera: VirtualCamera, X_V):
+    """``(single, x, y, z, d1, d2)`` with the depths ``d1 = lam - y_V``, ``d2 = x_V + lam``;
+    ValueError unless the point is in front of both virtual cameras."""
+    single, x, y, z = _coordinates(X_V)
+    d1 = camera.lam - y
+    d2 = x + camera.lam
+    behind = (d1 <= 0.0 or d2 <= 0.0) if single else bool((d1 <= 0.0).any() or (d2 <= 0.0).any())
+    if behind:
         raise ValueError(
             "X_V is not in front of both virtual cameras (need y_V < lam and x_V > -lam; "
             f"lam = {camera.lam}); check the design with check_design"
         )
-    return points, single, d1, d2
+    return single, x, y, z, d1, d2
+
+
+def _assemble_J_v_pattern(single: bool, j00, j01, j10, j11, j20, j22) -> np.ndarray:
+    """The 3x3 (or N x 3 x 3) matrix with eq. (10)'s sparsity (zeros at 02, 12, 21)."""
+    if single:
+        return np.array([[j00, j01, 0.0], [j10, j11, 0.0], [j20, 0.0, j22]])
+    J = np.zeros((len(j00), 3, 3))
+    J[:, 0, 0], J[:, 0, 1], J[:, 1, 0], J[:, 1, 1], J[:, 2, 0], J[:, 2, 2] = (
+        j00, j01, j10, j11, j20, j22
+    )
+    return J
 
 
 def virtual_project(camera: VirtualCamera, X_V) -> np.ndarray:
     """Eqs. (3)-(8) with theta = 0: ``X_V`` [m] -> ``X_s = [x_v1, x_v2, y_v2]`` [px], batched."""
-    points, single, d1, d2 = _checked_batch(camera, X_V)
-    x, y, z = points.T
-    X_s = np.column_stack(
-        [
-            camera.fb * (x - camera.o11) / d1 + camera.cx,  # eq. 6 (gamma1 = fb, gamma2 = 0)
-            camera.fb * (y - camera.o21) / d2 + camera.cx,  # eq. 5, first row
-            camera.fb * (z - camera.o22) / d2 + camera.cy,  # eq. 5, second row
-        ]
+    single, x, y, z, d1, d2 = _checked(camera, X_V)
+    columns = (
+        camera.fb * (x - camera.o11) / d1 + camera.cx,  # eq. 6 (gamma1 = fb, gamma2 = 0)
+        camera.fb * (y - camera.o21) / d2 + camera.cx,  # eq. 5, first row
+        camera.fb * (z - camera.o22) / d2 + camera.cy,  # eq. 5, second row
     )
-    return X_s[0] if single else X_s
+    return np.array(columns) if single else np.column_stack(columns)
 
 
 def J_v(camera: VirtualCamera, X_V) -> np.ndarray:
     """Eq. (10): ``d/dX_V`` of the normalised virtual coordinates, (3, 3) [1/m] (batch: (N,3,3))."""
-    points, single, d1, d2 = _checked_batch(camera, X_V)
-    x, y, z = points.T
-    J = np.zeros((points.shape[0], 3, 3))
-    J[:, 0, 0] = 1.0 / d1
-    J[:, 0, 1] = (x - camera.o11) / d1**2
-    J[:, 1, 0] = -(y - camera.o21) / d2**2
-    J[:, 1, 1] = 1.0 / d2
-    J[:, 2, 0] = -(z - camera.o22) / d2**2
-    J[:, 2, 2] = 1.0 / d2
-    return J[0] if single else J
+    single, x, y, z, d1, d2 = _checked(camera, X_V)
+    return _assemble_J_v_pattern(  # eq. 10
+        single,
+        1.0 / d1,
+        (x - camera.o11) / d1**2,
+        -(y - camera.o21) / d2**2,
+        1.0 / d2,
+        -(z - camera.o22) / d2**2,
+        1.0 / d2,
+    )
 
 
 def J_alpha(camera: VirtualCamera, X_V) -> np.ndarray:
@@ -144,21 +168,20 @@ def J_s(camera: VirtualCamera, X_V, R_ClB, J_q) -> np.ndarray:
 
 def J_v_dot(camera: VirtualCamera, X_V, Xdot_V) -> np.ndarray:
     """Time derivative of eq. (10) along ``Xdot_V`` [m/s], (3, 3) [1/(m s)] (METHOD_NOTES 8)."""
-    points, single, d1, d2 = _checked_batch(camera, X_V)
-    rates, _ = as_point_batch(Xdot_V, 3, "Xdot_V")
-    if rates.shape != points.shape:
+    single, x, y, z, d1, d2 = _checked(camera, X_V)
+    single_rate, xd, yd, zd = _coordinates(Xdot_V, "Xdot_V")
+    if single_rate != single or (not single and np.shape(xd) != np.shape(x)):
         raise ValueError("X_V and Xdot_V must have the same shape")
-    x, y, z = points.T
-    xd, yd, zd = rates.T
-    # d1' = -y_V', d2' = x_V'
-    J = np.zeros((points.shape[0], 3, 3))
-    J[:, 0, 0] = yd / d1**2
-    J[:, 0, 1] = xd / d1**2 + 2.0 * (x - camera.o11) * yd / d1**3
-    J[:, 1, 0] = -yd / d2**2 + 2.0 * (y - camera.o21) * xd / d2**3
-    J[:, 1, 1] = -xd / d2**2
-    J[:, 2, 0] = -zd / d2**2 + 2.0 * (z - camera.o22) * xd / d2**3
-    J[:, 2, 2] = -xd / d2**2
-    return J[0] if single else J
+    # d/dt d1 = -y_V', d/dt d2 = x_V'
+    return _assemble_J_v_pattern(
+        single,
+        yd / d1**2,
+        xd / d1**2 + 2.0 * (x - camera.o11) * yd / d1**3,
+        -yd / d2**2 + 2.0 * (y - camera.o21) * xd / d2**3,
+        -xd / d2**2,
+        -zd / d2**2 + 2.0 * (z - camera.o22) * xd / d2**3,
+        -xd / d2**2,
+    )
 
 
 def visual_acceleration(camera: VirtualCamera, X_V, Xdot_V, Xddot_V) -> np.ndarray:
