@@ -71,8 +71,9 @@ def test_agrees_with_opencv_on_noisy_pixels():
     ours = triangulate_dlt(P_l, P_r, pixels_l, pixels_r)
     homogeneous = cv2.triangulatePoints(P_l, P_r, pixels_l.T.copy(), pixels_r.T.copy())
     reference = (homogeneous[:3] / homogeneous[3]).T
-    # OpenCV solves the same 4x4 system (rows x P3 - P1, y P3 - P2) by SVD; the noise makes the
-    # least-squares solution differ from the truth by millimetres, yet both agree closely.
+    # OpenCV builds the same 4x4 system (rows x P3 - P1, y P3 - P2) and takes the SVD null
+    # vector (measured agreement ~6e-14 m here); the noise moves both solutions off the truth
+    # by up to ~0.2 m at 2.5 m depth, so agreement is not a consequence of exactness.
     assert np.max(np.linalg.norm(ours - p_Cl, axis=1)) > 1e-4
     np.testing.assert_allclose(ours, reference, atol=1e-6)
     error = reprojection_error(P_l, P_r, ours, pixels_l, pixels_r)
