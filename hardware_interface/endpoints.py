@@ -83,6 +83,17 @@ class RejectionCounters:
         return cls(**dict(zip(cls.FIELDS, values, strict=True)))
 
 
+REJECTED_FIELDS = tuple(f"rejected_{name}" for name in RejectionCounters.FIELDS)
+
+
+def fields_as_dict(fields: tuple[str, ...], vector) -> dict[str, float]:
+    """A status vector laid out by ``fields`` as ``{field: value}``."""
+    values = [float(v) for v in vector]
+    if len(values) != len(fields):
+        raise ValueError(f"expected {len(fields)} values, got {len(values)}")
+    return dict(zip(fields, values, strict=True))
+
+
 def _resolve_ipv4(host: str) -> str:
     if host == "":  # Python's spelling of INADDR_ANY
         return "0.0.0.0"
@@ -215,6 +226,50 @@ class Acceptor:
         return result.newest
 
 
+def screen_pending_into(status, fields: tuple[str, ...], endpoint: UdpEndpoint, decode, *,
+                        session_id: int, sequence_field: str,
+                        expected_sender: Address | None = None) -> Screening:
+    """Drains ``endpoint`` and screens the batch against a status vector, updated in place.
+
+    ``status`` (a float array laid out by ``fields``) supplies the newest accepted sequence
+    (``status[sequence_field]``) and the counters (the :data:`REJECTED_FIELDS`, which must
+    end ``fields``); the counters are written back. Used by the LeafSystems, whose status
+    vector is discrete state.
+    """
+    if fields[-len(REJECTED_FIELDS):] != REJECTED_FIELDS:
+        raise ValueError("the status fields must end with REJECTED_FIELDS")
+    counters = slice(len(fields) - len(REJECTED_FIELDS), len(fields))
+    result = screen_all(
+        endpoint.receive_all(), decode, session_id=session_id,
+        newest_sequence=int(status[fields.index(sequence_field)]),
+        counters=RejectionCounters.from_values(status[counters]),
+        expected_sender=expected_sender,
+    )
+    status[counters] = result.counters.as_tuple()
+    return result
+
+
+class EndpointOwner:
+    """Mixin for the systems that hold a :class:`UdpEndpoint` in ``self._endpoint``."""
+
+    _endpoint: UdpEndpoint
+
+    @property
+    def address(self) -> Address:
+        """The local ``(ip, port)`` of the socket (peers send here)."""
+        return self._endpoint.address
+
+    def close(self) -> None:
+        """Closes the socket; the system must not be simulated afterwards."""
+        self._endpoint.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 class UdpEndpoint:
     """One non-blocking IPv4 UDP socket.
 
@@ -270,6 +325,10 @@ class UdpEndpoint:
                 continue
             datagrams.append((data, sender))
         return datagrams
+
+    def fileno(self) -> int:
+        """The socket's descriptor, to wait on with :mod:`select` instead of polling."""
+        return self._socket.fileno()
 
     @property
     def closed(self) -> bool:

@@ -32,11 +32,13 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 from hardware_interface import protocol
 from hardware_interface.endpoints import (
+    REJECTED_FIELDS,
     Address,
-    RejectionCounters,
+    EndpointOwner,
     UdpEndpoint,
+    fields_as_dict,
     normalise_address,
-    screen_all,
+    screen_pending_into,
 )
 
 # Layout of the ``robot_status`` output (one float each; counters are exact integers).
@@ -54,14 +56,13 @@ ROBOT_STATUS_FIELDS = (
     "non_finite_torque_inputs",  # cycles whose torque input had a NaN/inf (-> HOLD)
     "saturated_torque_inputs",  # TORQUE commands clipped to the limit
     "unsent_commands",  # sends the kernel refused (would block)
-) + tuple(f"rejected_{name}" for name in RejectionCounters.FIELDS)
+) + REJECTED_FIELDS
 ROBOT_STATUS = {name: i for i, name in enumerate(ROBOT_STATUS_FIELDS)}
 
 
 def robot_status_dict(vector) -> dict[str, float]:
     """The ``robot_status`` port value as ``{field: value}``."""
-    vector = np.asarray(vector, dtype=float).reshape(len(ROBOT_STATUS_FIELDS))
-    return dict(zip(ROBOT_STATUS_FIELDS, vector.tolist(), strict=True))
+    return fields_as_dict(ROBOT_STATUS_FIELDS, vector)
 
 
 def choose_command(torque_input, available: bool, torque_limit):
@@ -85,7 +86,7 @@ def choose_command(torque_input, available: bool, torque_limit):
     return protocol.Mode.TORQUE, tuple(clipped.tolist()), False, saturated
 
 
-class LliRobot(LeafSystem):
+class LliRobot(EndpointOwner, LeafSystem):
     """The TX90 over the UDP bridge of ``PROTOCOL.md``.
 
     .. pydrake_system::
@@ -149,11 +150,6 @@ class LliRobot(LeafSystem):
         self._endpoint = UdpEndpoint(bind, self._robot_address, allow_remote=allow_remote)
 
     @property
-    def address(self) -> Address:
-        """The local ``(ip, port)`` the commands leave from (the robot answers there)."""
-        return self._endpoint.address
-
-    @property
     def cycle_s(self) -> float:
         return self._cycle_s
 
@@ -164,16 +160,13 @@ class LliRobot(LeafSystem):
     def _cycle(self, context, discrete_state):
         status = context.get_discrete_state(self._status).value().copy()
         S = ROBOT_STATUS
-        rejected = slice(S["rejected_" + RejectionCounters.FIELDS[0]], len(status))
 
         # 1. Receive: every pending status, newest valid one wins.
-        screening = screen_all(
-            self._endpoint.receive_all(), protocol.decode_status,
-            session_id=self._session_id, newest_sequence=int(status[S["status_sequence"]]),
-            counters=RejectionCounters.from_values(status[rejected]),
+        screening = screen_pending_into(
+            status, ROBOT_STATUS_FIELDS, self._endpoint, protocol.decode_status,
+            session_id=self._session_id, sequence_field="status_sequence",
             expected_sender=self._robot_address,
         )
-        status[rejected] = screening.counters.as_tuple()
         sequence = int(status[S["command_sequence"]]) + 1
         newest = screening.newest
         if newest is not None:
@@ -216,13 +209,3 @@ class LliRobot(LeafSystem):
         sequence = int(status[ROBOT_STATUS["command_sequence"]]) + 1
         command = protocol.Command(self._session_id, sequence, protocol.Mode.STOP)
         return self._endpoint.send(protocol.encode_command(command, self._torque_limit))
-
-    def close(self) -> None:
-        """Closes the socket; the system must not be simulated afterwards."""
-        self._endpoint.close()
-
-    def __enter__(self) -> LliRobot:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -18,16 +18,17 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 from pydrake.systems.framework import LeafSystem
 
 from hardware_interface import protocol
 from hardware_interface.endpoints import (
+    REJECTED_FIELDS,
     Address,
-    RejectionCounters,
+    EndpointOwner,
     UdpEndpoint,
+    fields_as_dict,
     normalise_address,
-    screen_all,
+    screen_pending_into,
 )
 from stereo_vs import measurement
 
@@ -36,17 +37,16 @@ TRACKER_STATUS_FIELDS = (
     "frames_accepted",
     "frame_sequence",  # sequence of the newest accepted frame (0: none yet)
     "age_periods",  # polling periods since it was accepted (counts from the start if none)
-) + tuple(f"rejected_{name}" for name in RejectionCounters.FIELDS)
+) + REJECTED_FIELDS
 TRACKER_STATUS = {name: i for i, name in enumerate(TRACKER_STATUS_FIELDS)}
 
 
 def tracker_status_dict(vector) -> dict[str, float]:
     """The ``tracker_status`` port value as ``{field: value}``."""
-    vector = np.asarray(vector, dtype=float).reshape(len(TRACKER_STATUS_FIELDS))
-    return dict(zip(TRACKER_STATUS_FIELDS, vector.tolist(), strict=True))
+    return fields_as_dict(TRACKER_STATUS_FIELDS, vector)
 
 
-class TrackerReceiver(LeafSystem):
+class TrackerReceiver(EndpointOwner, LeafSystem):
     """Stereo pixel measurements received from the network tracker.
 
     .. pydrake_system::
@@ -88,22 +88,14 @@ class TrackerReceiver(LeafSystem):
         # The external resource; opened last so that a bad argument leaves no socket behind.
         self._endpoint = UdpEndpoint(bind, allow_remote=allow_remote)
 
-    @property
-    def address(self) -> Address:
-        """The local ``(ip, port)`` to send tracker frames to."""
-        return self._endpoint.address
-
     def _poll(self, context, discrete_state):
         status = context.get_discrete_state(self._status).value().copy()
         S = TRACKER_STATUS
-        rejected = slice(S["rejected_" + RejectionCounters.FIELDS[0]], len(status))
-        screening = screen_all(
-            self._endpoint.receive_all(), protocol.decode_tracker,
-            session_id=self._session_id, newest_sequence=int(status[S["frame_sequence"]]),
-            counters=RejectionCounters.from_values(status[rejected]),
+        screening = screen_pending_into(
+            status, TRACKER_STATUS_FIELDS, self._endpoint, protocol.decode_tracker,
+            session_id=self._session_id, sequence_field="frame_sequence",
             expected_sender=self._tracker_address,
         )
-        status[rejected] = screening.counters.as_tuple()
         frame = screening.newest
         if frame is None:
             status[S["age_periods"]] += 1
@@ -114,13 +106,3 @@ class TrackerReceiver(LeafSystem):
             status[S["frame_sequence"]] = frame.sequence
             status[S["age_periods"]] = 0
         discrete_state.set_value(self._status, status)
-
-    def close(self) -> None:
-        """Closes the socket; the system must not be simulated afterwards."""
-        self._endpoint.close()
-
-    def __enter__(self) -> TrackerReceiver:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()

@@ -1,5 +1,6 @@
 """UDP endpoints on 127.0.0.1 and the acceptance filter: every rejection counted, none used."""
 
+import select
 import time
 
 import numpy as np
@@ -48,6 +49,14 @@ def test_send_and_drain_on_loopback(pair):
     assert [data for data, _ in received] == [_status(s) for s in range(1, 6)]
     assert all(sender == a.address for _, sender in received)
     assert b.receive_all() == []
+
+
+def test_endpoint_can_be_waited_on_with_select(pair):
+    a, b = pair
+    assert select.select([b], [], [], 0.0)[0] == []
+    a.send(_status(1))
+    assert select.select([b], [], [], 2.0)[0] == [b]
+    assert len(b.receive_all()) == 1
 
 
 def test_receive_all_respects_its_bound(pair):
