@@ -93,6 +93,8 @@ class _Structure:
     joint_names: tuple[str, ...]  # in velocity order
     composite_body_names: tuple[str, ...]  # child body of each joint, in velocity order
     physical_parameter_names: tuple[str, ...]
+    joint_indices: tuple  # JointIndex, in velocity order (shared by ToSymbolic() copies)
+    composite_body_indices: tuple  # BodyIndex of each joint's child body
 
 
 def _plant_structure(plant: MultibodyPlant) -> _Structure:
@@ -115,7 +117,11 @@ def _plant_structure(plant: MultibodyPlant) -> _Structure:
     body_names = tuple(joint.child_body().name() for joint in joints)
     names = [f"{p}_{body}" for body in body_names for p in _BODY_PARAMETER_NAMES]
     names += [f"J_{joint}" for joint in joint_names] + [f"b_{joint}" for joint in joint_names]
-    return _Structure(joint_names, body_names, tuple(names))
+    return _Structure(
+        joint_names, body_names, tuple(names),
+        tuple(joint.index() for joint in joints),
+        tuple(joint.child_body().index() for joint in joints),
+    )
 
 
 def physical_parameters(
@@ -139,8 +145,10 @@ def physical_parameters(
         )
     context = plant.CreateDefaultContext() if context is None else context
     values: dict[str, float] = {}
-    for body_name in structure.composite_body_names:
-        body = plant.GetBodyByName(body_name)
+    for body_name, body_index in zip(
+        structure.composite_body_names, structure.composite_body_indices, strict=True
+    ):
+        body = plant.get_body(body_index)
         composite = [welded.index() for welded in plant.GetBodiesWeldedTo(body)]
         M_BBo_B = plant.CalcSpatialInertia(context, body.body_frame(), composite)
         inertia = M_BBo_B.CalcRotationalInertia()
@@ -157,10 +165,12 @@ def physical_parameters(
     actuated = {}
     for index in plant.GetJointActuatorIndices():
         actuator = plant.get_joint_actuator(index)
-        actuated[actuator.joint().name()] = actuator.calc_reflected_inertia(context)
-    for joint_name in structure.joint_names:
-        joint = plant.GetJointByName(joint_name)
-        values[f"J_{joint_name}"] = float(actuated.get(joint_name, 0.0))
+        actuated[actuator.joint().index()] = actuator.calc_reflected_inertia(context)
+    for joint_name, joint_index in zip(
+        structure.joint_names, structure.joint_indices, strict=True
+    ):
+        joint = plant.get_joint(joint_index)
+        values[f"J_{joint_name}"] = float(actuated.get(joint_index, 0.0))
         values[f"b_{joint_name}"] = float(joint.GetDampingVector(context)[0])
     return np.array([values[name] for name in names])
 
@@ -205,11 +215,13 @@ def derive_symbolic_regressor(plant: MultibodyPlant) -> SymbolicRegressor:
         plant_sym.get_body(BodyIndex(index)).SetSpatialInertiaInBodyFrame(
             context, SpatialInertia_[sym.Expression].Zero()
         )
-    for body_name in structure.composite_body_names:
+    for body_name, body_index in zip(
+        structure.composite_body_names, structure.composite_body_indices, strict=True
+    ):
         m = sym.Variable(f"m_{body_name}")
         c = [sym.Variable(f"c{axis}_{body_name}") for axis in "xyz"]
         G = [sym.Variable(f"G{name[1:]}_{body_name}") for name in _INERTIA_NAMES]
-        plant_sym.GetBodyByName(body_name).SetSpatialInertiaInBodyFrame(
+        plant_sym.get_body(body_index).SetSpatialInertiaInBodyFrame(
             context,
             SpatialInertia_[sym.Expression](
                 sym.Expression(m),
@@ -691,11 +703,20 @@ def load_generated_module(path) -> types.ModuleType:
     return module
 
 
-def lumped_parameters(plant: MultibodyPlant, context=None, generated=None) -> np.ndarray:
+def lumped_parameters(
+    plant: MultibodyPlant, context=None, generated=None, check: bool = True
+) -> np.ndarray:
     """Theta (m,) of ``plant`` (numeric) for the regressor in ``generated`` (default TX90).
 
     Theta = LUMPED_FROM_PHYSICAL @ phi(plant, context); see ``physical_parameters``. This is
-    how the controller computes Theta_hat(0) from its nominal model.
+    how the controller computes Theta_hat(0) from its nominal model (done once).
+
+    With ``check`` (default), Y_r Theta is compared with Drake's inverse dynamics of
+    ``plant`` (force elements: gravity and damping) at a few seeded states, and a
+    ValueError is raised when they differ by more than 1e-6 N m: the cached regressor
+    hard-codes the kinematics, the gravity vector and the base orientation it was derived
+    with, and a plant that differs in those (a tilted ``X_WB``, ``gravity=False``, an
+    edited URDF) must not silently get a wrong Theta. Costs ~1 ms.
     """
     module = _tx90_generated() if generated is None else generated
     expected = set(module.PHYSICAL_PARAMETER_NAMES)
@@ -707,7 +728,32 @@ def lumped_parameters(plant: MultibodyPlant, context=None, generated=None) -> np
             " (the TX90 regressor needs make_tx90_plant(weld_wrist_at=...))"
         )
     phi = physical_parameters(plant, context, module.PHYSICAL_PARAMETER_NAMES)
-    return np.asarray(module.LUMPED_FROM_PHYSICAL) @ phi
+    theta = np.asarray(module.LUMPED_FROM_PHYSICAL) @ phi
+    if check:
+        _check_against_inverse_dynamics(plant, context, module.regressor, theta)
+    return theta
+
+
+def _check_against_inverse_dynamics(plant, context, regressor_function, theta) -> None:
+    """Raise ValueError unless Y_r(q, v, v, vdot) Theta = Drake's ID at seeded samples."""
+    context = plant.CreateDefaultContext() if context is None else context.Clone()
+    rng = np.random.default_rng(0)
+    n = plant.num_velocities()
+    worst = 0.0
+    for _ in range(3):
+        q, v, vdot = rng.uniform(-2.0, 2.0, (3, n))
+        plant.SetPositions(context, q)
+        plant.SetVelocities(context, v)
+        forces = MultibodyForces_[float](plant)
+        plant.CalcForceElementsContribution(context, forces)  # gravity + joint damping
+        tau = plant.CalcInverseDynamics(context, vdot, forces)
+        worst = max(worst, float(np.max(np.abs(regressor_function(q, v, v, vdot) @ theta - tau))))
+    if not worst <= 1e-6:
+        raise ValueError(
+            f"the cached regressor does not reproduce this plant's dynamics (error {worst:.3g} "
+            "N m): different kinematics, gravity or base orientation than it was derived for; "
+            f"derive one for this plant (generate_regressor) or run {REGENERATE_COMMAND}"
+        )
 
 
 def _tx90_generated() -> types.ModuleType:

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pydrake.symbolic as sym
 import pytest
+from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.parsing import Parser
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import MultibodyForces
@@ -286,3 +287,20 @@ def test_non_finite_input_raises():
 def test_lumped_parameters_refuse_a_plant_of_another_shape():
     with pytest.raises(ValueError, match="do not match"):
         regressor.lumped_parameters(make_tx90_plant())  # 6-DOF, not wrist-welded
+
+
+def test_lumped_parameters_refuse_a_plant_the_cached_regressor_does_not_describe():
+    """A base translation is fine (Y_r is in base coordinates); gravity off or a tilted base
+    changes G(q), which the cached code hard-codes, so Theta is refused, not silently wrong."""
+    shifted = make_tx90_plant(weld_wrist_at=(0, 0, 0), X_WB=RigidTransform([0.3, -0.2, 0.7]))
+    np.testing.assert_allclose(
+        regressor.lumped_parameters(shifted),
+        regressor.lumped_parameters(make_tx90_plant(weld_wrist_at=(0, 0, 0))), rtol=0, atol=1e-12,
+    )
+    for plant in (
+        make_tx90_plant(weld_wrist_at=(0, 0, 0), gravity=False),
+        make_tx90_plant(weld_wrist_at=(0, 0, 0), X_WB=RigidTransform(RollPitchYaw(0.2, 0, 0),
+                                                                     np.zeros(3))),
+    ):
+        with pytest.raises(ValueError, match="does not reproduce"):
+            regressor.lumped_parameters(plant)
