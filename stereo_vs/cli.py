@@ -1,0 +1,202 @@
+"""The ``stereo-vs`` command line: run a scenario, list the bundled ones, draw a Diagram.
+
+::
+
+    stereo-vs simulate SCENARIO [--set dotted.key=value ...] [--duration S] [--out DIR]
+                                [--meshcat] [--no-replay] [--quiet]
+    stereo-vs scenarios
+    stereo-vs diagram SCENARIO [--set ...] --svg FILE
+
+``SCENARIO`` is a bundled name (``stereo-vs scenarios``) or a path to a YAML file; ``--set``
+uses the same typed override path as :func:`stereo_vs.scenario.load_scenario`. A scenario
+error prints one line and exits with code 2.
+
+``simulate`` writes into ``DIR`` (default ``out/<scenario name>``): ``metrics.json``
+(``docs/metrics.md``), ``log.npz`` (the log of ``stereo_vs.simulation``), ``figure.png``
+(Fig. 3), ``replay.html`` (Meshcat's self-contained replay) and ``scenario.yaml`` (the fully
+resolved scenario).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from stereo_vs.scenario import ScenarioError, bundled_scenarios, dump_scenario, load_scenario
+
+#: The files ``simulate`` writes (``replay.html`` only without ``--no-replay``).
+OUTPUT_FILES = ("metrics.json", "log.npz", "figure.png", "replay.html", "scenario.yaml")
+
+
+def _add_scenario_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("scenario", help="bundled scenario name or path to a scenario YAML")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE",
+                        help="override one field, e.g. --set target.circle.omega=5 (repeatable)")
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="stereo-vs",
+        description="Uncalibrated 3D stereo image-based dynamic visual servoing on Drake.")
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    simulate = commands.add_parser("simulate", help="run a scenario and write its results")
+    _add_scenario_arguments(simulate)
+    simulate.add_argument("--duration", type=float, metavar="S",
+                          help="simulated time [s] (the override duration_s=S)")
+    simulate.add_argument("--out", type=Path, metavar="DIR",
+                          help="output folder (default: out/<scenario name>)")
+    simulate.add_argument("--meshcat", action="store_true",
+                          help="print Meshcat's URL and run at real time so a browser can watch")
+    simulate.add_argument("--no-replay", action="store_true",
+                          help="do not record the run into replay.html")
+    simulate.add_argument("--quiet", action="store_true", help="no progress bar")
+    simulate.set_defaults(run=_simulate)
+
+    scenarios = commands.add_parser("scenarios", help="list the bundled scenarios")
+    scenarios.set_defaults(run=_scenarios)
+
+    diagram = commands.add_parser("diagram", help="draw the top-level Diagram to SVG")
+    _add_scenario_arguments(diagram)
+    diagram.add_argument("--svg", type=Path, required=True, metavar="FILE",
+                         help="SVG file to write (needs graphviz's dot)")
+    diagram.set_defaults(run=_diagram)
+    return parser
+
+
+def _format(value, spec: str, unit: str = "") -> str:
+    return "n/a" if value is None else f"{value:{spec}}{unit}"
+
+
+def summary_lines(name: str, metrics: dict, out: Path, files) -> list[str]:
+    """The few lines ``simulate`` ends with: headline metrics and where the files are."""
+    m = metrics
+    verdict = "yes" if m["converged"] else "no"
+    if m["nan_detected"]:
+        verdict += " (non-finite values detected)"
+    torque = _format(None if m["max_torque_fraction"] is None
+                     else 100 * m["max_torque_fraction"], ".0f", "%")
+    saturation = _format(None if m["saturation_fraction"] is None
+                         else 100 * m["saturation_fraction"], ".1f", "%")
+    lines = [
+        f"{name}: {m['sim_time_s']:.2f} s simulated in {m['wall_time_s']:.1f} s "
+        f"(real-time factor {_format(m['realtime_factor'], '.2f')})",
+        f"  steady task error {_format(m['steady_task_error_rms_mm'], '.2f', ' mm')} RMS, "
+        f"visual {_format(m['steady_visual_error_rms_px'], '.2f', ' px')} RMS, "
+        f"converged: {verdict}",
+        f"  max torque {torque} of the TX90 limit, saturated ticks {saturation}, "
+        f"R_ClB estimate error {_format(m['orientation_estimate_error_deg'], '.2f', ' deg')}",
+    ]
+    if m["perturbations"]:
+        peak = _format(m["peak_task_error_after_perturbation_mm"], ".1f", " mm")
+        recovery = _format(m["recovery_time_s"], ".2f", " s")
+        lines.append(f"  after perturbations: peak {peak}, recovery {recovery}"
+                     + ("" if m["recovered"] else " (not recovered)"))
+    lines.append(f"  wrote {', '.join(files)} to {out}")
+    return lines
+
+
+def _progress_bar(total_s: float, disable: bool):
+    from tqdm import tqdm
+
+    bar = tqdm(total=total_s, unit="s", disable=disable, file=sys.stderr,
+               bar_format="{l_bar}{bar}| {n:.2f}/{total:.2f} s sim [{elapsed}<{remaining}]")
+
+    def progress(t_now: float, t_end: float) -> None:
+        bar.update(t_now - bar.n)
+
+    return bar, progress
+
+
+def _simulate(args) -> int:
+    overrides = list(args.overrides)
+    if args.duration is not None:
+        overrides.append(f"duration_s={args.duration!r}")
+    scenario = load_scenario(args.scenario, overrides)
+    # Imported here: building needs the whole controller, listing scenarios does not.
+    from stereo_vs.metrics import compute_metrics
+    from stereo_vs.plotting import plot_figure3
+    from stereo_vs.simulation import run_scenario
+
+    out = args.out if args.out is not None else Path("out") / scenario.name
+    meshcat = None
+    if args.meshcat or not args.no_replay:
+        from pydrake.geometry import Meshcat
+
+        meshcat = Meshcat()
+        if args.meshcat:
+            print(f"Meshcat: {meshcat.web_url()}", flush=True)
+    bar, progress = _progress_bar(scenario.duration_s,
+                                  disable=args.quiet or not sys.stderr.isatty())
+    try:
+        result = run_scenario(scenario, meshcat=meshcat, progress=progress,
+                              realtime_rate=1.0 if args.meshcat else 0.0)
+    finally:
+        bar.close()
+    metrics = compute_metrics(result.log, scenario, result.wall_time_s, result.sim_time_s)
+
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2, allow_nan=False) + "\n")
+    np.savez_compressed(out / "log.npz", **result.log)
+    plot_figure3(result.log, out / "figure.png", title=scenario.name)
+    (out / "scenario.yaml").write_text(dump_scenario(scenario))
+    written = ["metrics.json", "log.npz", "figure.png", "scenario.yaml"]
+    if not args.no_replay and result.replay_html is not None:
+        (out / "replay.html").write_text(result.replay_html)
+        written.insert(3, "replay.html")
+    print("\n".join(summary_lines(scenario.name, metrics, out, written)))
+    return 0
+
+
+def _scenarios(args) -> int:
+    for name, first_line in bundled_scenarios():
+        print(f"{name:<24} {first_line}")
+    return 0
+
+
+def _diagram(args) -> int:
+    scenario = load_scenario(args.scenario, args.overrides)
+    from stereo_vs.simulation import build_simulation
+
+    dot_text = build_simulation(scenario).diagram.GetGraphvizString(max_depth=2)
+    svg = args.svg
+    svg.parent.mkdir(parents=True, exist_ok=True)
+    dot = shutil.which("dot")
+    if dot is None:
+        dot_file = svg.with_suffix(".dot")
+        dot_file.write_text(dot_text)
+        print(f"stereo-vs: graphviz 'dot' not found; wrote {dot_file} instead of {svg}",
+              file=sys.stderr)
+        return 1
+    done = subprocess.run([dot, "-Tsvg", "-o", str(svg)], input=dot_text, text=True,
+                          capture_output=True, check=False)
+    if done.returncode != 0:
+        print(f"stereo-vs: dot failed: {done.stderr.strip()}", file=sys.stderr)
+        return 1
+    print(f"wrote {svg}")
+    return 0
+
+
+def main(argv=None) -> int:
+    """Entry point of the ``stereo-vs`` console script; returns the exit code."""
+    parser = _parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # argparse's usage errors (2) and --help (0)
+        return int(e.code or 0)
+    try:
+        return args.run(args)
+    except ScenarioError as e:
+        print(f"stereo-vs: scenario error: {' '.join(str(e).split())}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())
