@@ -12,7 +12,10 @@ Safety behaviour (each case tested):
 - a non-finite entry in ``tx90.torque_commanded`` -> HOLD with zero torques, counted;
 - an entry beyond ``torque_limit`` -> saturated to the limit, counted (the robot would clip
   it too; no command beyond the limits ever leaves the host);
-- ``tx90.torque_commanded`` not connected -> HOLD (a monitoring-only configuration).
+- ``tx90.torque_commanded`` not connected -> HOLD (a monitoring-only configuration);
+- start-up: :meth:`LliRobot.wait_for_robot` runs HOLD-only cycles before the simulation so
+  the controller starts from the measured joint state, not zeros; :meth:`LliRobot.send_stop`
+  ends the session.
 
 State: everything received and every counter lives in the Context's discrete state, updated
 by the periodic discrete update. The one exception is the UDP socket, an external
@@ -26,6 +29,7 @@ before the updates at t, so the command is sent inside the update that computed 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
@@ -158,6 +162,9 @@ class LliRobot(EndpointOwner, LeafSystem):
         return self._watchdog_cycles
 
     def _cycle(self, context, discrete_state):
+        self._run_cycle(context, discrete_state, torque_allowed=True)
+
+    def _run_cycle(self, context, discrete_state, torque_allowed: bool):
         status = context.get_discrete_state(self._status).value().copy()
         S = ROBOT_STATUS
 
@@ -188,7 +195,8 @@ class LliRobot(EndpointOwner, LeafSystem):
 
         # 3. Send one command.
         port = self._torque_commanded
-        torque_input = port.Eval(context) if port.HasValue(context) else None
+        connected = torque_allowed and port.HasValue(context)
+        torque_input = port.Eval(context) if connected else None
         mode, torque, non_finite, saturated = choose_command(
             torque_input, available, self._torque_limit)
         command = protocol.Command(self._session_id, sequence, mode, torque)
@@ -199,6 +207,25 @@ class LliRobot(EndpointOwner, LeafSystem):
         status[S["non_finite_torque_inputs"]] += non_finite
         status[S["saturated_torque_inputs"]] += saturated
         discrete_state.set_value(self._status, status)
+
+    def wait_for_robot(self, context, timeout_s: float = 1.0) -> bool:
+        """Before simulating: HOLD-only cycles at wall-clock pace until the robot answers.
+
+        Runs the bridge cycle every ``cycle_s`` of wall time (sending HOLD, never reading
+        ``tx90.torque_commanded``) and writes each result into ``context`` (this system's
+        own Context), so the first simulated step starts from the measured joint state
+        instead of zeros. Returns True once ``available = 1``, False after ``timeout_s``.
+        """
+        values = context.get_discrete_state().Clone()
+        deadline = time.monotonic() + float(timeout_s)
+        while True:
+            self._run_cycle(context, values, torque_allowed=False)
+            context.SetDiscreteState(values)
+            if values.get_vector(self._status).GetAtIndex(ROBOT_STATUS["available"]) > 0:
+                return True
+            if time.monotonic() >= deadline:
+                return False
+            time.sleep(self._cycle_s)
 
     def send_stop(self, context) -> bool:
         """Sends one STOP command (sequence after the last sent); for shutdown.

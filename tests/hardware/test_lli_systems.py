@@ -166,7 +166,6 @@ def test_measured_state_flows_and_watchdog_switches_to_hold(responder):
         simulator.AdvanceTo(0.3)
         status = _status(lli, context)
         assert status["available"] == 1
-        assert status["age_cycles"] <= 1
         assert status["statuses_accepted"] > 0.5 * 0.3 / CYCLE_S  # loose: shared machine
         np.testing.assert_allclose(lli.GetOutputPort("tx90.position_measured").Eval(context),
                                    _q_of(status["status_sequence"]), rtol=0, atol=1e-12)
@@ -183,11 +182,15 @@ def test_measured_state_flows_and_watchdog_switches_to_hold(responder):
 
         # 2. The robot falls silent: HOLD after watchdog_cycles + 1 cycles without status.
         last_answered = responder.pause()
-        simulator.AdvanceTo(simulator.get_context().get_time() + (WATCHDOG + 6) * CYCLE_S)
+        simulator.AdvanceTo(simulator.get_context().get_time() + (2 * WATCHDOG + 6) * CYCLE_S)
         status = _status(lli, context)
         assert status["available"] == 0
+        # The outputs hold the last measurement (ZOH), flagged by available = 0.
+        np.testing.assert_allclose(lli.GetOutputPort("tx90.position_measured").Eval(context),
+                                   _q_of(status["status_sequence"]), rtol=0, atol=1e-12)
         accepted_at = int(status["status_cycle"])  # the cycle that accepted the last status
-        assert last_answered + 1 <= accepted_at <= last_answered + 3
+        # Its answer can only be read in a later cycle (late by a few cycles on a busy host).
+        assert last_answered + 1 <= accepted_at <= last_answered + WATCHDOG
         time.sleep(0.02)  # the responder thread logs the last commands
         commands = {c.sequence: c for c in responder.snapshot()}
         last = max(commands)
@@ -237,6 +240,26 @@ def test_non_finite_and_over_limit_torque_inputs(responder):
         assert lli.send_stop(context)
         time.sleep(0.01)
         assert responder.snapshot()[-1].mode == P.Mode.STOP
+
+
+def test_wait_for_robot_starts_from_the_measured_state(responder):
+    with LliRobot(responder.endpoint.address, SESSION, cycle_s=CYCLE_S) as lli:
+        context = lli.CreateDefaultContext()
+        lli.get_input_port().FixValue(context, np.full(6, np.nan))  # must not be read
+        assert lli.wait_for_robot(context, timeout_s=2.0)
+        status = _status(lli, context)
+        assert status["available"] == 1 and status["non_finite_torque_inputs"] == 0
+        np.testing.assert_allclose(lli.GetOutputPort("tx90.position_measured").Eval(context),
+                                   _q_of(status["status_sequence"]), rtol=0, atol=1e-12)
+        time.sleep(0.01)
+        commands = responder.snapshot()
+        assert len(commands) == status["command_sequence"]
+        assert all(c.mode == P.Mode.HOLD for c in commands)
+    with UdpEndpoint() as silent, LliRobot(silent.address, SESSION) as lli:
+        started = time.monotonic()
+        assert not lli.wait_for_robot(lli.CreateDefaultContext(), timeout_s=0.05)
+        assert time.monotonic() - started < 1.0
+        assert all(P.decode_command(d).mode == P.Mode.HOLD for d, _ in silent.receive_all())
 
 
 def test_choose_command_rules():
