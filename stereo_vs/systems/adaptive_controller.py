@@ -1,0 +1,155 @@
+"""LeafSystem shell around the adaptive regressor control law (paper eqs. 26-27).
+
+The math is in :mod:`stereo_vs.control.adaptive`; this file only wires ports and state.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+
+import numpy as np
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
+
+from stereo_vs.control import adaptive
+from stereo_vs.control.modes import Mode, mode_from_value
+
+Regressor = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
+
+
+class AdaptiveRegressorController(LeafSystem):
+    """Servo torque of the 3 servoed joints and the on-line parameter estimate Theta hat.
+
+    .. pydrake_system::
+
+        name: AdaptiveRegressorController
+        input_ports:
+        - q
+        - qdot
+        - qr_dot
+        - qr_ddot
+        - S_q
+        - mode
+        output_ports:
+        - tau_servo
+        - Theta_hat
+        - controller_status
+
+    Inputs: ``q`` [rad], ``qdot`` [rad/s], ``qr_dot`` [rad/s], ``qr_ddot`` [rad/s^2], ``S_q``
+    [rad/s] (3 each, servoed joints), ``mode`` (1, :class:`~stereo_vs.control.modes.Mode`).
+
+    Outputs: ``tau_servo`` (3) [N m], ``Theta_hat`` (m), ``controller_status`` =
+    [nonfinite_count, last_ok].
+
+    Timing: ``tau_servo`` is a direct-feedthrough output computed from the inputs and the
+    current Theta hat, so the only zero-order hold in the torque chain is the state of
+    :class:`~stereo_vs.systems.torque_output.TorqueOutput` (no double delay). The regressor is
+    evaluated once per context in a cache entry shared by the output and the periodic update,
+    i.e. once per tick.
+
+    Per mode:
+      - TRACKING: Y_r = regressor(q, qdot, qr_dot, qr_ddot); tau = -Kd S_q + Y_r Theta hat
+        (eq. 26); the update does Theta hat += h (-Gamma Y_r^T S_q) (eq. 27, explicit Euler),
+        unless ``adapt=False`` (the no-adaptation variant).
+      - any HOLD_*: Y_g = regressor(q, 0, 0, 0); tau = Y_g Theta hat - D qdot
+        (METHOD_NOTES 13: gravity compensation + damping); adaptation frozen.
+
+    Bad input: if Y_r or tau is not finite, ``tau_servo`` repeats the last finite torque, Theta
+    hat is kept, and ``controller_status`` counts the tick (last_ok = 0).
+
+    Args:
+        regressor: ``(q, qdot, qr_dot, qr_ddot) -> Y_r (3, m)`` (eq. 17).
+        theta_initial: initial Theta hat (m,).
+        Kd: gain of eq. (26) [N m s/rad]: scalar, (3,) or 3x3.
+        Gamma: adaptation gain of eq. (27): scalar, (m,) or m x m.
+        hold_damping: D of the hold torque [N m s/rad]: scalar, (3,) or 3x3.
+        period_s: update period [s].
+        adapt: False disables eq. (27).
+    """
+
+    def __init__(
+        self,
+        regressor: Regressor,
+        theta_initial,
+        Kd,
+        Gamma,
+        hold_damping,
+        period_s=1e-3,
+        adapt=True,
+    ):
+        super().__init__()
+        self._regressor = regressor
+        theta_initial = np.asarray(theta_initial, dtype=float).reshape(-1)
+        self._m = theta_initial.size
+        self._Kd, self._Gamma = np.asarray(Kd, float), np.asarray(Gamma, float)
+        self._hold_damping = np.asarray(hold_damping, float)
+        self._period_s = float(period_s)
+        self._adapt = bool(adapt)
+
+        self._inputs = {
+            name: self.DeclareVectorInputPort(name, size)
+            for name, size in (
+                ("q", 3), ("qdot", 3), ("qr_dot", 3), ("qr_ddot", 3), ("S_q", 3), ("mode", 1)
+            )
+        }
+        self._theta_index = self.DeclareDiscreteState(BasicVector(theta_initial))
+        self._tau_index = self.DeclareDiscreteState(3)  # last finite torque [N m]
+        self._status_index = self.DeclareDiscreteState(BasicVector([0.0, 1.0]))
+        self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
+
+        self._cache = self.DeclareCacheEntry(
+            "adaptive control law",
+            ValueProducer(allocate=lambda: AbstractValue.Make(dict()), calc=self._calc_law),
+            {self.all_input_ports_ticket(), self.xd_ticket()},
+        )
+        self.DeclareVectorOutputPort(
+            "tau_servo",
+            3,
+            lambda context, output: output.SetFromVector(self._cache.Eval(context)["tau"]),
+            {self._cache.ticket()},
+        )
+        self.DeclareStateOutputPort("Theta_hat", self._theta_index)
+        self.DeclareStateOutputPort("controller_status", self._status_index)
+
+    def period_s(self) -> float:
+        return self._period_s
+
+    def _calc_law(self, context, value):
+        u = {name: port.Eval(context) for name, port in self._inputs.items()}
+        theta_hat = context.get_discrete_state(self._theta_index).get_value()
+        mode = mode_from_value(u["mode"])
+        theta_dot = np.zeros(self._m)
+        with np.errstate(all="ignore"):  # non-finite results are detected below
+            if mode == Mode.TRACKING:
+                Y_r = np.asarray(
+                    self._regressor(u["q"], u["qdot"], u["qr_dot"], u["qr_ddot"]), dtype=float
+                )
+                tau = adaptive.control_torque(Y_r, theta_hat, u["S_q"], self._Kd)  # eq. (26)
+                if self._adapt:
+                    theta_dot = adaptive.adaptation_rate(Y_r, u["S_q"], self._Gamma)  # eq. (27)
+            else:
+                zero = np.zeros(3)
+                Y_r = np.asarray(self._regressor(u["q"], zero, zero, zero), dtype=float)
+                tau = adaptive.hold_torque(Y_r, theta_hat, u["qdot"], self._hold_damping)
+        ok = bool(
+            np.all(np.isfinite(Y_r)) and np.all(np.isfinite(tau)) and np.all(np.isfinite(theta_dot))
+        )
+        if not ok:
+            tau = context.get_discrete_state(self._tau_index).get_value().copy()
+            theta_dot = np.zeros(self._m)
+        value.set_value({"tau": tau, "theta_dot": theta_dot, "ok": ok})
+
+    def _update(self, context, discrete_state):
+        result = self._cache.Eval(context)
+        theta_hat = context.get_discrete_state(self._theta_index).get_value()
+        count, _ = context.get_discrete_state(self._status_index).get_value()
+        if result["ok"]:
+            discrete_state.get_mutable_vector(self._theta_index).SetFromVector(
+                theta_hat + self._period_s * result["theta_dot"]  # explicit Euler on eq. (27)
+            )
+            discrete_state.get_mutable_vector(self._tau_index).SetFromVector(result["tau"])
+        else:
+            count += 1.0
+        discrete_state.get_mutable_vector(self._status_index).SetFromVector(
+            [count, float(result["ok"])]
+        )
