@@ -148,6 +148,16 @@ def camera_poses(rig: StereoRig) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarr
     )
 
 
+def viewing_ray(p_Cl, rig: StereoRig, camera: int) -> np.ndarray:
+    """Unit direction in Cl from camera ``camera`` (0 left, 1 right)'s centre to ``p_Cl``.
+
+    The right centre is ``-R_CrCl^T p_CrCl`` (where ``p_Cr = 0``).
+    """
+    centre = np.zeros(3) if camera == 0 else -np.asarray(rig.R_CrCl).T @ rig.p_CrCl
+    ray = np.asarray(p_Cl, dtype=float) - centre
+    return ray / np.linalg.norm(ray)
+
+
 def pinhole_projection_and_jacobian(K, R_CCl, p_CCl, p_Cl) -> tuple[np.ndarray, np.ndarray, float]:
     """Ideal pinhole pixel of ``p_Cl`` [m] in camera C and its derivative w.r.t. ``p_Cl``.
 
@@ -254,10 +264,37 @@ def update(
     nis = float(innovation @ S_inv_nu)
     if not nis <= chi_square_quantile(gate_probability, z.size):
         return EkfUpdate(x, P, innovation, nis, False)
-    gain = np.linalg.solve(S, H @ P).T  # K = P H^T S^-1 (S and P symmetric)
+    x_new, P_new = joseph_update(x, P, H, innovation, R, S)
+    return EkfUpdate(x_new, P_new, innovation, nis, True)
+
+
+def joseph_update(x, P, H, innovation, R, S=None) -> tuple[np.ndarray, np.ndarray]:
+    """Kalman correction ``x + K nu``, ``P = (I - K H) P (I - K H)^T + K R K^T`` (symmetrised),
+    ``K = P H^T S^-1``, ``S = H P H^T + R`` (pass ``S`` when already formed)."""
+    if S is None:
+        S = symmetrise(H @ P @ H.T + R)
+    gain = np.linalg.solve(S, H @ P).T  # S and P symmetric
     I_KH = np.eye(STATE_SIZE) - gain @ H
-    P_new = symmetrise(I_KH @ P @ I_KH.T + gain @ R @ gain.T)
-    return EkfUpdate(x + gain @ innovation, P_new, innovation, nis, True)
+    return x + gain @ innovation, symmetrise(I_KH @ P @ I_KH.T + gain @ R @ gain.T)
+
+
+def restrain_rates_along(
+    x, P, direction, velocity_std: float, acceleration_std: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Pseudo-measurement ``d^T v = 0`` (std ``velocity_std`` [m/s]) and ``d^T a = 0`` (std
+    ``acceleration_std`` [m/s^2]) along the unit ``direction`` d.
+
+    Used while only one camera sees the marker: its ray ``d`` is then unobservable, and the
+    constant-acceleration model would extrapolate the depth without bound (a 20 m/s^2
+    estimate drifts 2.5 m in 0.5 s). The restraint makes the depth coast instead; it is a
+    regular Kalman update, so ``P`` stays consistent with it.
+    """
+    d = np.asarray(direction, dtype=float)
+    d = d / np.linalg.norm(d)
+    H = np.zeros((2, STATE_SIZE))
+    H[0, VELOCITY], H[1, ACCELERATION] = d, d
+    R = np.diag([velocity_std**2, acceleration_std**2])
+    return joseph_update(np.asarray(x, float), np.asarray(P, float), H, -H @ x, R)
 
 
 def covariance_is_healthy(P) -> bool:
