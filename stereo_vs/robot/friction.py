@@ -15,6 +15,12 @@ Coulomb part jumps at v = 0; a simulator wants it smooth, so it is regularised w
 which tends to Fc+ for v >> v_smooth, to -Fc- for v << -v_smooth, is 0 at v = 0, is C-infinity,
 and is monotone in v whenever Fc+ < 3 Fc- and Fc- < 3 Fc+ (true for every TX90 joint).
 Its slope at v = 0 is (Fc+ + Fc-) / (2 v_smooth).
+
+That slope acts like a stiff damper. A discrete plant applies actuation explicitly over
+its step h, so near v = 0 the step is v <- v (1 - h k / M) with k = tau_c(v) / v and M the
+joint's mass-matrix diagonal: it overshoots (chatters) for h k / M > 1 and diverges for
+h k / M > 2. Since tau_c(v) / v <= max(Fc+, Fc-) / v_smooth, the choice
+v_smooth >= h max(Fc+, Fc-) / M (``coulomb_v_smooth_for_time_step``) never overshoots.
 """
 
 from __future__ import annotations
@@ -43,6 +49,22 @@ def coulomb_friction_torque(v, fc_positive, fc_negative, v_smooth: float = 0.02)
         raise ValueError("Coulomb magnitudes must be >= 0 (the sign comes from v)")
     s = np.tanh(np.asarray(v, dtype=float) / v_smooth)
     return s * (fc_negative + (fc_positive - fc_negative) * 0.5 * (1.0 + s))
+
+
+def coulomb_v_smooth_for_time_step(time_step, inertia, fc_positive, fc_negative) -> float:
+    """Smallest v_smooth [rad/s] for which an explicit step of ``time_step`` [s] does not
+    overshoot zero velocity on any joint: v_smooth >= h max(Fc+, Fc-) / M_ii.
+
+    Args:
+        inertia: (n,) the smallest mass-matrix diagonal of each joint [kg m^2].
+    """
+    if not time_step > 0.0:
+        raise ValueError(f"time_step must be > 0, got {time_step}")
+    inertia = np.asarray(inertia, dtype=float)
+    if np.any(~(inertia > 0.0)):
+        raise ValueError("inertia must be > 0")
+    larger = np.maximum(np.asarray(fc_positive, dtype=float), np.asarray(fc_negative, float))
+    return float(np.max(time_step * larger / inertia))
 
 
 def saturate_torque_command(tau_commanded, torque_limit) -> np.ndarray:

@@ -36,10 +36,13 @@ class Tx90Actuator(LeafSystem):
     Args:
         torque_limit: (6,) symmetric limits [N m] (default: TX90 derived limits).
         coulomb: apply the identified asymmetric Coulomb friction.
-        v_smooth: regularisation velocity of the Coulomb model [rad/s].
+        v_smooth: regularisation velocity of the Coulomb model [rad/s]. The default 0.04
+            keeps a 1 ms discrete TX90 plant free of friction chatter (the wrist joints are
+            the binding ones: J5 needs >= 0.030 at 1 ms); for another step use
+            ``friction.coulomb_v_smooth_for_time_step``.
     """
 
-    def __init__(self, torque_limit=TORQUE_LIMIT, coulomb: bool = True, v_smooth: float = 0.02):
+    def __init__(self, torque_limit=TORQUE_LIMIT, coulomb: bool = True, v_smooth: float = 0.04):
         super().__init__()
         self._torque_limit = np.array(torque_limit, dtype=float)
         if self._torque_limit.shape != (6,) or np.any(~(self._torque_limit > 0.0)):

@@ -7,7 +7,11 @@ from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
 
-from stereo_vs.robot.friction import coulomb_friction_torque, saturate_torque_command
+from stereo_vs.robot.friction import (
+    coulomb_friction_torque,
+    coulomb_v_smooth_for_time_step,
+    saturate_torque_command,
+)
 from stereo_vs.robot.tx90 import (
     COULOMB_NEGATIVE,
     COULOMB_POSITIVE,
@@ -61,6 +65,25 @@ def test_coulomb_rejects_bad_parameters():
         coulomb_friction_torque(0.1, -1.0, 1.0)
 
 
+def _explicit_steps(v_smooth, time_step=1e-3, inertia=0.1, fc=(3.5, 3.1), v0=0.05, n=200):
+    """Velocity of a free joint slowed by Coulomb friction, stepped explicitly."""
+    v = [v0]
+    for _ in range(n):
+        v.append(v[-1] - time_step / inertia * coulomb_friction_torque(v[-1], *fc, v_smooth))
+    return np.array(v)
+
+
+def test_v_smooth_for_time_step_prevents_chatter():
+    v_smooth = coulomb_v_smooth_for_time_step(1e-3, [0.1], [3.5], [3.1])
+    assert v_smooth == pytest.approx(1e-3 * 3.5 / 0.1)
+    calm = _explicit_steps(v_smooth)
+    assert np.all(calm >= 0.0) and np.all(np.diff(calm) <= 0.0) and calm[-1] < 1e-6
+    chatter = _explicit_steps(0.4 * v_smooth)  # h k / M ~ 2.4 at v = 0: flips, grows
+    assert np.any(chatter < 0.0) and np.abs(chatter[-20:]).max() > 1e-3
+    with pytest.raises(ValueError):
+        coulomb_v_smooth_for_time_step(0.0, [0.1], [1.0], [1.0])
+
+
 def test_saturation_and_non_finite_commands():
     tau = np.array([400.0, -400.0, 10.0, np.nan, np.inf, -np.inf])
     np.testing.assert_array_equal(saturate_torque_command(tau, TORQUE_LIMIT),
@@ -88,7 +111,7 @@ def test_actuator_ports_and_values():
     np.testing.assert_array_equal(dut.GetOutputPort("tx90.torque_measured").Eval(context),
                                   applied)
     np.testing.assert_allclose(dut.GetOutputPort("actuation").Eval(context),
-                               applied - friction(velocity), atol=1e-12)
+                               applied - friction(velocity, v_smooth=0.04), atol=1e-12)
 
     no_friction = Tx90Actuator(coulomb=False)
     context = no_friction.CreateDefaultContext()
