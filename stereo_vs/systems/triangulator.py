@@ -8,7 +8,8 @@ calibration error the controller has to live with.
 from __future__ import annotations
 
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from stereo_vs import measurement
 from stereo_vs.vision import projection, triangulation
@@ -42,8 +43,8 @@ class StereoTriangulator(LeafSystem):
     there was nothing to triangulate. ``capture_time_s`` is the later of the two cameras'
     capture times, reported whatever the validity, so consumers can tell a new sample.
 
-    Stateless and direct feedthrough: both outputs depend on the input port only (declared
-    as the only prerequisite, so they are recomputed only when a new measurement arrives).
+    Stateless and direct feedthrough. One triangulation per new measurement: it is held in
+    a cache entry whose only prerequisite is the input port, and both outputs read it.
     """
 
     def __init__(
@@ -62,7 +63,15 @@ class StereoTriangulator(LeafSystem):
         self._pixels_port = self.DeclareVectorInputPort(
             measurement.port_name(marker), measurement.SIZE
         )
-        prerequisites = {self.input_port_ticket(self._pixels_port.get_index())}
+        self._result = self.DeclareCacheEntry(
+            "triangulation [p_Cl (3), valid, reprojection_error_px, capture_time_s]",
+            ValueProducer(
+                allocate=AbstractValue.Make(np.zeros(3 + STATUS_SIZE)).Clone,
+                calc=self._calc_result,
+            ),
+            prerequisites_of_calc={self.input_port_ticket(self._pixels_port.get_index())},
+        )
+        prerequisites = {self._result.ticket()}
         self.DeclareVectorOutputPort(
             "p_Cl", 3, self._calc_p_Cl, prerequisites_of_calc=prerequisites
         )
@@ -92,9 +101,12 @@ class StereoTriangulator(LeafSystem):
             return np.zeros(3), 0.0, error_px if np.isfinite(error_px) else 0.0, t
         return p_Cl, 1.0, error_px, t
 
+    def _calc_result(self, context, value):
+        p_Cl, valid, error_px, t = self._triangulate(context)
+        value.set_value(np.concatenate([p_Cl, [valid, error_px, t]]))
+
     def _calc_p_Cl(self, context, output):
-        output.SetFromVector(self._triangulate(context)[0])
+        output.SetFromVector(self._result.Eval(context)[:3])
 
     def _calc_status(self, context, output):
-        _, valid, error_px, t = self._triangulate(context)
-        output.SetFromVector([valid, error_px, t])
+        output.SetFromVector(self._result.Eval(context)[3:])

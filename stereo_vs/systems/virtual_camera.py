@@ -7,10 +7,15 @@ the 3D visual position ``X_s = [x_v1, x_v2, y_v2]`` (eq. 8) -> ``X_s``; the opti
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from stereo_vs.vision import virtual_camera as vc
+
+OUTPUTS = ("X_V", "Xdot_V", "X_s", "Xdot_s", "Xddot_s")
 
 
 class VirtualCompositeCamera(LeafSystem):
@@ -36,7 +41,8 @@ class VirtualCompositeCamera(LeafSystem):
     fixed), ``X_s`` (3) [px] (eq. 8), ``Xdot_s`` (3) [px/s] ``= J_alpha Xdot_V`` (eq. 9),
     ``Xddot_s`` (3) [px/s^2] ``= diag(fb) (J_v Xddot_V + Jdot_v(X_V, Xdot_V) Xdot_V)``.
 
-    Stateless, direct feedthrough; each output declares only the inputs it reads. The
+    Stateless, direct feedthrough: one cached evaluation per change of any input feeds all
+    five outputs (an unchanged input between ticks costs nothing). The
     camera's safety against the workspace is the caller's to check
     (``virtual_camera.require_safe_design``); at a depth singularity the math raises.
     """
@@ -48,43 +54,35 @@ class VirtualCompositeCamera(LeafSystem):
         self._p_Cl = self.DeclareVectorInputPort("p_Cl", 3)
         self._v_Cl = self.DeclareVectorInputPort("v_Cl", 3)
         self._a_Cl = self.DeclareVectorInputPort("a_Cl", 3)
-        p, v, a = (self.input_port_ticket(port.get_index()) for port in (
-            self._p_Cl, self._v_Cl, self._a_Cl))
-        self.DeclareVectorOutputPort("X_V", 3, self._calc_X_V, prerequisites_of_calc={p})
-        self.DeclareVectorOutputPort(
-            "Xdot_V", 3, self._calc_Xdot_V, prerequisites_of_calc={v}
+        # All five outputs come from one evaluation per change of the inputs (in the
+        # controller all three change every 1 ms tick, so finer prerequisites buy nothing).
+        self._visual = self.DeclareCacheEntry(
+            "[X_V, Xdot_V, X_s, Xdot_s, Xddot_s]",
+            ValueProducer(
+                allocate=AbstractValue.Make(np.zeros(3 * len(OUTPUTS))).Clone,
+                calc=self._calc_visual,
+            ),
+            prerequisites_of_calc={
+                self.input_port_ticket(port.get_index())
+                for port in (self._p_Cl, self._v_Cl, self._a_Cl)
+            },
         )
-        self.DeclareVectorOutputPort("X_s", 3, self._calc_X_s, prerequisites_of_calc={p})
-        self.DeclareVectorOutputPort(
-            "Xdot_s", 3, self._calc_Xdot_s, prerequisites_of_calc={p, v}
-        )
-        self.DeclareVectorOutputPort(
-            "Xddot_s", 3, self._calc_Xddot_s, prerequisites_of_calc={p, v, a}
-        )
-
-    def _X_V(self, context) -> np.ndarray:
-        return vc.reorient(self._R_VCl, self._p_Cl.Eval(context))  # eq. 2
-
-    def _Xdot_V(self, context) -> np.ndarray:
-        return vc.reorient(self._R_VCl, self._v_Cl.Eval(context))  # d/dt eq. 2
-
-    def _calc_X_V(self, context, output):
-        output.SetFromVector(self._X_V(context))
-
-    def _calc_Xdot_V(self, context, output):
-        output.SetFromVector(self._Xdot_V(context))
-
-    def _calc_X_s(self, context, output):
-        output.SetFromVector(vc.virtual_project(self._camera, self._X_V(context)))  # eq. 8
-
-    def _calc_Xdot_s(self, context, output):
-        X_V = self._X_V(context)
-        output.SetFromVector(vc.J_alpha(self._camera, X_V) @ self._Xdot_V(context))  # eq. 9
-
-    def _calc_Xddot_s(self, context, output):
-        Xddot_V = vc.reorient(self._R_VCl, self._a_Cl.Eval(context))
-        output.SetFromVector(
-            vc.visual_acceleration(
-                self._camera, self._X_V(context), self._Xdot_V(context), Xddot_V
+        for k, name in enumerate(OUTPUTS):
+            self.DeclareVectorOutputPort(
+                name,
+                3,
+                functools.partial(self._calc_output, 3 * k),
+                prerequisites_of_calc={self._visual.ticket()},
             )
-        )
+
+    def _calc_visual(self, context, value):
+        X_V = vc.reorient(self._R_VCl, self._p_Cl.Eval(context))  # eq. 2
+        Xdot_V = vc.reorient(self._R_VCl, self._v_Cl.Eval(context))  # d/dt eq. 2
+        Xddot_V = vc.reorient(self._R_VCl, self._a_Cl.Eval(context))
+        X_s = vc.virtual_project(self._camera, X_V)  # eq. 8
+        Xdot_s = vc.J_alpha(self._camera, X_V) @ Xdot_V  # eq. 9
+        Xddot_s = vc.visual_acceleration(self._camera, X_V, Xdot_V, Xddot_V)  # d/dt eq. 9
+        value.set_value(np.concatenate([X_V, Xdot_V, X_s, Xdot_s, Xddot_s]))
+
+    def _calc_output(self, start, context, output):
+        output.SetFromVector(self._visual.Eval(context)[start : start + 3])
