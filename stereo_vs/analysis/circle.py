@@ -32,7 +32,7 @@ from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.multibody.tree import JacobianWrtVariable, MultibodyForces
 
-from stereo_vs.robot.friction import coulomb_friction_torque
+from stereo_vs.robot.friction import SIMULATION_V_SMOOTH, coulomb_friction_torque
 from stereo_vs.robot.tx90 import (
     BASE_LINK,
     COULOMB_NEGATIVE,
@@ -205,7 +205,7 @@ def circle_joint_trajectory(plant, X_WB, omega=PAPER_OMEGA, q_wrist=(0.0, 0.0, 0
                 marker_elbow=marker_elbow, omega=float(omega), X_WB=X_WB, q_wrist=q_wrist)
 
 
-def required_torques(plant, traj, coulomb=True, v_smooth=0.02) -> np.ndarray:
+def required_torques(plant, traj, coulomb=True, v_smooth=SIMULATION_V_SMOOTH) -> np.ndarray:
     """Joint torques (N, 6) [N m] the drives must give to follow ``traj`` on the true model.
 
     Inverse dynamics M(q) qdd + C(q, qd) qd - tau_g(q) + B qd (Drake's CalcInverseDynamics

@@ -27,6 +27,10 @@ from __future__ import annotations
 
 import numpy as np
 
+# The smoothing the simulated TX90 drives use (Tx90Actuator, circle analysis) [rad/s]:
+# chatter-free with a 1 ms discrete plant (see coulomb_v_smooth_for_time_step).
+SIMULATION_V_SMOOTH = 0.04
+
 
 def coulomb_friction_torque(v, fc_positive, fc_negative, v_smooth: float = 0.02) -> np.ndarray:
     """Smooth asymmetric Coulomb friction torque [N m], same sign as the joint velocity.

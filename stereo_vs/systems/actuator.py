@@ -5,7 +5,11 @@ from __future__ import annotations
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
-from stereo_vs.robot.friction import coulomb_friction_torque, saturate_torque_command
+from stereo_vs.robot.friction import (
+    SIMULATION_V_SMOOTH,
+    coulomb_friction_torque,
+    saturate_torque_command,
+)
 from stereo_vs.robot.tx90 import COULOMB_NEGATIVE, COULOMB_POSITIVE, TORQUE_LIMIT
 
 
@@ -36,13 +40,14 @@ class Tx90Actuator(LeafSystem):
     Args:
         torque_limit: (6,) symmetric limits [N m] (default: TX90 derived limits).
         coulomb: apply the identified asymmetric Coulomb friction.
-        v_smooth: regularisation velocity of the Coulomb model [rad/s]. The default 0.04
+        v_smooth: regularisation velocity of the Coulomb model [rad/s]. The default (0.04)
             keeps a 1 ms discrete TX90 plant free of friction chatter (the wrist joints are
             the binding ones: J5 needs >= 0.030 at 1 ms); for another step use
             ``friction.coulomb_v_smooth_for_time_step``.
     """
 
-    def __init__(self, torque_limit=TORQUE_LIMIT, coulomb: bool = True, v_smooth: float = 0.04):
+    def __init__(self, torque_limit=TORQUE_LIMIT, coulomb: bool = True,
+                 v_smooth: float = SIMULATION_V_SMOOTH):
         super().__init__()
         self._torque_limit = np.array(torque_limit, dtype=float)
         if self._torque_limit.shape != (6,) or np.any(~(self._torque_limit > 0.0)):

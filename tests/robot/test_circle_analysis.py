@@ -114,7 +114,7 @@ def test_required_torques_match_dynamics_terms(plant, placement):
         np.testing.assert_allclose(tau_no_coulomb[k], expected, atol=1e-8)
         np.testing.assert_allclose(
             tau[k] - tau_no_coulomb[k],
-            coulomb_friction_torque(qd, COULOMB_POSITIVE, COULOMB_NEGATIVE), atol=1e-10)
+            coulomb_friction_torque(qd, COULOMB_POSITIVE, COULOMB_NEGATIVE, 0.04), atol=1e-10)
 
 
 def test_chosen_placement_meets_the_rules(plant, placement):
