@@ -5,6 +5,8 @@ These are what the *simulated world* does; the controller never sees them, only 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -27,12 +29,31 @@ def _circle_phase(t, omega, ramp_s):
     return phi, phid, phidd
 
 
+def _circle_scalar(t, center, radius, omega, ramp_s):
+    if ramp_s <= 0:
+        phi, phid, phidd = omega * t, omega, 0.0
+    elif t < ramp_s:
+        tau = max(t, 0.0) / ramp_s
+        phi = omega * ramp_s * (tau**3 - 0.5 * tau**4)
+        phid = omega * tau * tau * (3.0 - 2.0 * tau)
+        phidd = omega * (6.0 * tau - 6.0 * tau * tau) / ramp_s
+    else:
+        phi, phid, phidd = omega * (t - 0.5 * ramp_s), omega, 0.0
+    s, c = math.sin(phi), math.cos(phi)
+    p = center + radius * np.array([s, c, 0.0])
+    v = radius * np.array([c * phid, -s * phid, 0.0])
+    a = radius * np.array([-s * phid * phid + c * phidd, -c * phid * phid - s * phidd, 0.0])
+    return p, v, a
+
+
 def circle(t, center, radius, omega, ramp_s=0.0):
     """Section III-F: p = center + radius (sin phi, cos phi, 0), phi' ramping to omega.
 
     Returns (p, v, a), each (..., 3) [m, m/s, m/s^2]. With ``ramp_s = 0`` this is the paper's
     ``(0.2 sin wt, 0.2 cos wt - 0.8, 0.5)`` exactly (for the default center and radius).
     """
+    if np.ndim(t) == 0:  # the 1 kHz path: plain floats
+        return _circle_scalar(float(t), np.asarray(center, float), radius, omega, ramp_s)
     phi, phid, phidd = _circle_phase(t, omega, ramp_s)
     s, c = np.sin(phi), np.cos(phi)
     zero = np.zeros_like(s)

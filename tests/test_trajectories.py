@@ -77,3 +77,12 @@ def test_waypoints_interpolate_and_rest():
     np.testing.assert_allclose(tr.waypoints(-1, times, pos), [0, 0, 0])
     np.testing.assert_allclose(tr.waypoints(0.5, times, pos), [0.5, 1.0, 1.5])
     np.testing.assert_allclose(tr.waypoints(5, times, pos), [1, 2, 3])
+
+
+@pytest.mark.parametrize("t", [-0.1, 0.0, 0.3, 0.7, 1.2, 5.0])
+def test_circle_scalar_path_equals_the_batched_one(t):
+    for ramp in (0.0, 0.7):
+        scalar = tr.circle(t, (0.1, -0.8, 0.5), 0.2, 4.0, ramp)
+        batched = tr.circle(np.array([t]), (0.1, -0.8, 0.5), 0.2, 4.0, ramp)
+        for a, b in zip(scalar, batched, strict=True):
+            np.testing.assert_allclose(a, b[0], atol=1e-14)

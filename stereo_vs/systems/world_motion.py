@@ -68,8 +68,19 @@ class TargetMotion(LeafSystem):
             self._wp_t = [w.time_s for w in target_config.waypoints]
             self._wp_p = [w.position for w in target_config.waypoints]
         self._occlusions = [tuple(o) for o in target_config.occlusions]
-        self.DeclareVectorOutputPort("p_W_target", 3, self._calc_position)
-        self.DeclareVectorOutputPort("p_W_target_visible", 3, self._calc_visible)
+        # One evaluation per time step, shared by every output (SceneGraph pulls the pose at
+        # every plant step, the cameras and loggers pull the position).
+        self._position_cache = self.DeclareCacheEntry(
+            "p_W_target",
+            lambda context, value: value.set_value(self.position(context.get_time())),
+            lambda: AbstractValue.Make(np.zeros(3)),
+            {self.time_ticket()},
+        )
+        ticket = {self._position_cache.ticket()}
+        self.DeclareVectorOutputPort("p_W_target", 3, self._calc_position,
+                                     prerequisites_of_calc=ticket)
+        self.DeclareVectorOutputPort("p_W_target_visible", 3, self._calc_visible,
+                                     prerequisites_of_calc=ticket)
         self._source_id = None
         if scene_graph is not None:
             self._source_id = scene_graph.RegisterSource("target_motion")
@@ -80,7 +91,8 @@ class TargetMotion(LeafSystem):
                 (0.1, 0.8, 0.1, 1.0), label=1,
             )
             self.DeclareAbstractOutputPort(
-                "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc_pose
+                "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc_pose,
+                prerequisites_of_calc=ticket,
             )
 
     def source_id(self):
@@ -106,16 +118,16 @@ class TargetMotion(LeafSystem):
         return any(start <= t < end for start, end in self._occlusions)
 
     def _calc_position(self, context, output: BasicVector):
-        output.SetFromVector(self.position(context.get_time()))
+        output.SetFromVector(self._position_cache.Eval(context))
 
     def _calc_visible(self, context, output: BasicVector):
-        t = context.get_time()
-        output.SetFromVector(np.full(3, np.nan) if self.occluded(t) else self.position(t))
+        hidden = self.occluded(context.get_time())
+        output.SetFromVector(np.full(3, np.nan) if hidden else self._position_cache.Eval(context))
 
     def _calc_pose(self, context, output):
         poses = output.get_mutable_value()
         poses.clear()
-        poses.set_value(self._frame_id, RigidTransform(self.position(context.get_time())))
+        poses.set_value(self._frame_id, RigidTransform(self._position_cache.Eval(context)))
 
 
 def rig_keyframes(cameras_config):
@@ -146,10 +158,19 @@ class RigMotion(LeafSystem):
     def __init__(self, scene_graph, cameras_config, p_ClCr):
         super().__init__()
         self._keyframes = rig_keyframes(cameras_config)
-        self.DeclareAbstractOutputPort(
-            "X_WCl", lambda: AbstractValue.Make(RigidTransform()), self._calc_X_WCl
+        self._pose_cache = self.DeclareCacheEntry(
+            "X_WCl",
+            lambda context, value: value.set_value(self.pose(context.get_time())),
+            lambda: AbstractValue.Make(RigidTransform()),
+            {self.time_ticket()},
         )
-        self.DeclareVectorOutputPort("X_WCl_vector", 12, self._calc_vector)
+        ticket = {self._pose_cache.ticket()}
+        self.DeclareAbstractOutputPort(
+            "X_WCl", lambda: AbstractValue.Make(RigidTransform()), self._calc_X_WCl,
+            prerequisites_of_calc=ticket,
+        )
+        self.DeclareVectorOutputPort("X_WCl_vector", 12, self._calc_vector,
+                                     prerequisites_of_calc=ticket)
         self._source_id = None
         self._frame_id = None
         if scene_graph is not None:
@@ -165,7 +186,8 @@ class RigMotion(LeafSystem):
             _register_box(scene_graph, self._source_id, self._frame_id, "rig_bar",
                           (np.linalg.norm(p_ClCr) + 0.1, 0.02, 0.02), grey, X_FG=mid, label=2)
             self.DeclareAbstractOutputPort(
-                "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc_pose
+                "geometry_pose", lambda: AbstractValue.Make(FramePoseVector()), self._calc_pose,
+                prerequisites_of_calc=ticket,
             )
 
     def source_id(self):
@@ -179,14 +201,14 @@ class RigMotion(LeafSystem):
         return RigidTransform(RotationMatrix(R), p)
 
     def _calc_X_WCl(self, context, output):
-        output.set_value(self.pose(context.get_time()))
+        output.set_value(self._pose_cache.Eval(context))
 
     def _calc_vector(self, context, output):
-        X = self.pose(context.get_time())
+        X = self._pose_cache.Eval(context)
         output.SetFromVector(np.concatenate([X.rotation().matrix().ravel(), X.translation()]))
 
     def _calc_pose(self, context, output):
         poses = output.get_mutable_value()
         poses.clear()
-        poses.set_value(self._frame_id, self.pose(context.get_time()))
+        poses.set_value(self._frame_id, self._pose_cache.Eval(context))
 

@@ -1,0 +1,49 @@
+# The paper's Section III-F task as printed: w = 10 rad/s (2 m/s along the circle).
+# The TX90 cannot do it: the true-model inverse dynamics need [935, 573, 181] N m peak on
+# J1-J3 against limits of [318, 325, 76] N m (benchmarks/circle_torques.py). This scenario
+# therefore keeps the paper's w with the torque limits LIFTED (the robot's drives and the
+# controller's saturation), and metrics.json reports max_torque_fraction against the real
+# limits so the excess is visible. Same placement and perturbations as tx90_circle.
+name: paper_circle
+description: |
+  Paper III-F as printed, w = 10 rad/s, TORQUE LIMITS LIFTED (the TX90 would need up to 2.9x its limits); rig extrinsics changed at t = 4 s and 7 s.
+seed: 1
+duration_s: 10.0
+robot:
+  base_position: [0.0, -0.25, 0.2]
+  base_yaw_deg: -90.0
+  q_initial_deg: [-8.2, 27.3, 133.3, 0.0, 33.8, 0.0]
+  torque_limits_lifted: true
+table:
+  center_xy: [0.0, -0.55]
+  size_xy: [1.2, 1.4]
+  top_z: 0.2
+target:
+  kind: circle
+  start_time_s: 0.5
+  circle:
+    center: [0.0, -0.8, 0.5]
+    radius: 0.2
+    omega: 10.0
+    ramp_s: 1.0
+cameras:
+  rig_poses:
+    - time_s: 0.0
+      position: [1.4, -1.6, 1.0]
+      look_at: [0.0, -0.8, 0.5]
+    - time_s: 4.0
+      position: [1.45, -1.35, 1.05]
+      look_at: [0.0, -0.85, 0.45]
+      roll_deg: 4.0
+    - time_s: 7.0
+      position: [1.25, -1.85, 0.95]
+      look_at: [0.05, -0.75, 0.55]
+      roll_deg: -3.0
+controller:
+  q_wrist_deg: [0.0, 33.8, 0.0]
+  virtual_camera:
+    workspace_min_V: [-0.6, -0.6, 0.9]
+    workspace_max_V: [0.6, 0.6, 2.8]
+evaluation:
+  window_s: 2.0
+  perturbation_times_s: [4.0, 7.0]

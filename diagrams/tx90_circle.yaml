@@ -1,0 +1,55 @@
+# The paper's Section III-F task within the TX90's limits.
+#
+# Placement (benchmarks/circle_torques.py, stereo_vs/analysis/circle.py): base_link at
+# (0, -0.25, 0.2) m, yaw -90 deg, wrist held at (0, 33.8, 0) deg; over the whole circle q3 stays
+# in [78.6, 133.3] deg (>= 78 deg from the elbow singularity q3 = 0), every joint >= 11.7 deg
+# inside its limits, the wrist centre >= 0.35 m from the J1 axis line (shoulder singularity).
+# Speed: the paper's w = 10 rad/s needs [935, 573, 181] N m on J1-J3 (2.9x, 1.8x, 2.4x the
+# limits). The fastest w whose true-model torques stay within 80 % of every limit (headroom
+# for feedback) and joint speeds within 80 % is 3.67 rad/s; this scenario uses 3.5 rad/s
+# (0.7 m/s along the circle).
+name: tx90_circle
+description: |
+  Paper III-F circle (r = 0.2 m, z = 0.5 m) at w = 3.5 rad/s, the fastest within the TX90's limits, rig extrinsics changed at t = 4 s and 7 s.
+  Controller knowledge: focal +5 %, principal point +5 px, prior R_Cl^b off by 10 deg, Theta_hat(0) from a +30 % mass model.
+seed: 1
+duration_s: 10.0
+robot:
+  base_position: [0.0, -0.25, 0.2]
+  base_yaw_deg: -90.0
+  q_initial_deg: [-8.2, 27.3, 133.3, 0.0, 33.8, 0.0]
+table:
+  center_xy: [0.0, -0.55]
+  size_xy: [1.2, 1.4]
+  top_z: 0.2
+target:
+  kind: circle
+  start_time_s: 0.5
+  circle:
+    center: [0.0, -0.8, 0.5]
+    radius: 0.2
+    omega: 3.5
+    ramp_s: 1.0
+cameras:
+  rig_poses:
+    - time_s: 0.0
+      position: [1.4, -1.6, 1.0]
+      look_at: [0.0, -0.8, 0.5]
+    # t = 4 s: the rig is moved 0.15 m and turned (about 10 deg).
+    - time_s: 4.0
+      position: [1.45, -1.35, 1.05]
+      look_at: [0.0, -0.85, 0.45]
+      roll_deg: 4.0
+    # t = 7 s: moved again, to the other side of the first pose.
+    - time_s: 7.0
+      position: [1.25, -1.85, 0.95]
+      look_at: [0.05, -0.75, 0.55]
+      roll_deg: -3.0
+controller:
+  q_wrist_deg: [0.0, 33.8, 0.0]
+  virtual_camera:
+    workspace_min_V: [-0.6, -0.6, 0.9]
+    workspace_max_V: [0.6, 0.6, 2.8]
+evaluation:
+  window_s: 2.0
+  perturbation_times_s: [4.0, 7.0]

@@ -1,0 +1,61 @@
+"""The controller Diagram: its interface, and that its beliefs carry exactly the configured errors."""
+
+import numpy as np
+import pytest
+
+from stereo_vs.controller import estimated_rig, make_controller, prior_R_ClB, virtual_camera
+from stereo_vs.scenario import load_scenario
+from stereo_vs.station import base_pose, true_rig
+from stereo_vs.trajectories import look_at_rotation
+from stereo_vs.vision.virtual_camera import UnsafeVirtualCameraError
+
+
+@pytest.fixture(scope="module")
+def controller():
+    return make_controller(load_scenario())
+
+
+def test_the_deployable_interface_is_pixels_and_joint_state_in_torque_out(controller):
+    d = controller.diagram
+    inputs = {d.get_input_port(i).get_name() for i in range(d.num_input_ports())}
+    assert inputs == {
+        "tx90.position_measured",
+        "tx90.velocity_measured",
+        "target_stereo_pixels",
+        "end_effector_stereo_pixels",
+    }
+    assert d.GetOutputPort("tx90.torque_commanded").size() == 6
+    for name in ("X_s", "X_s_desired", "S_s_delta", "mode", "R_ClB", "orientation_status",
+                 "torque_status", "Theta_hat"):
+        assert d.HasOutputPort(name), name
+
+
+def test_the_beliefs_carry_the_configured_errors():
+    s = load_scenario(None, ["controller.knowledge.focal_error_fraction=0.05",
+                             "controller.knowledge.principal_point_offset_px=[5, -3]",
+                             "controller.knowledge.prior_rotation_error_deg=10"])
+    truth, belief = true_rig(s), estimated_rig(s)
+    assert belief.left.fx == pytest.approx(truth.left.fx * 1.05)
+    assert belief.right.fy == pytest.approx(truth.right.fy * 1.05)
+    assert belief.left.cx - truth.left.cx == pytest.approx(5.0)
+    assert belief.left.cy - truth.left.cy == pytest.approx(-3.0)
+    pose = s.cameras.rig_poses[0]
+    R_true = look_at_rotation(pose.position, pose.look_at).T @ base_pose(s).rotation().matrix()
+    R_err = prior_R_ClB(s) @ R_true.T
+    angle = np.degrees(np.arccos(np.clip((np.trace(R_err) - 1) / 2, -1, 1)))
+    assert angle == pytest.approx(10.0, abs=1e-9)
+
+
+def test_theta_initial_comes_from_the_mass_scaled_nominal_model():
+    light = make_controller(load_scenario(None, ["controller.knowledge.mass_scale=1.0"]))
+    heavy = make_controller(load_scenario(None, ["controller.knowledge.mass_scale=1.3"]))
+    assert light.theta_initial.shape == heavy.theta_initial.shape
+    assert not np.allclose(light.theta_initial, heavy.theta_initial)
+
+
+def test_an_unsafe_virtual_camera_is_refused_at_construction():
+    # lambda inside the workspace: a zero-depth plane crosses the box.
+    s = load_scenario(None, ["controller.virtual_camera.auto=false",
+                             "controller.virtual_camera.lam=0.3"])
+    with pytest.raises(UnsafeVirtualCameraError):
+        virtual_camera(s)
