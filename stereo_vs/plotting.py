@@ -44,11 +44,11 @@ def _mark_perturbations(ax, perturbation_times_s) -> None:
                    label="perturbation" if k == 0 else None)
 
 
-def _plot_series(ax, t, values, labels, **style) -> None:
+def _plot_series(ax, t, values, labels, colors=("C0", "C1", "C2"), **style) -> None:
     # A single sample draws no line segment: show the points as well.
     marker = "o" if t.size == 1 else None
-    for column, label in zip(np.asarray(values).T, labels, strict=True):
-        ax.plot(t, column, label=label, marker=marker, **style)
+    for k, (column, label) in enumerate(zip(np.asarray(values).T, labels, strict=True)):
+        ax.plot(t, column, label=label, marker=marker, color=colors[k], **style)
 
 
 def plot_figure3(log: dict, path=None, title: str | None = None) -> Figure:
@@ -90,19 +90,19 @@ def plot_figure3(log: dict, path=None, title: str | None = None) -> Figure:
                ylabel="position [m, world]")
     ax_angles = ax_rig.twinx()
     _plot_series(ax_angles, t, roll_pitch_yaw_deg(X_WCl[:, :9]), ["roll", "pitch", "yaw"],
-                 linestyle=":")
+                 colors=("C4", "C5", "C6"), linestyle=":")
     _plot_series(ax_angles, t, orientation_error[:, None], ["R_ClB estimate error"],
-                 color="k", linestyle="-.")
+                 colors=("k",), linestyle="-.")
     ax_angles.set_ylabel("angle [deg]")
     for ax in (ax_task, ax_visual, ax_rig):
         _mark_perturbations(ax, perturbations)
         ax.grid(True, alpha=0.3)
-    ax_task.legend(loc="upper right", fontsize="small")
-    ax_visual.legend(loc="upper right", fontsize="small")
+    ax_task.legend(loc="best", fontsize="small")
+    ax_visual.legend(loc="best", fontsize="small")
     lines, labels = ax_rig.get_legend_handles_labels()
     more_lines, more_labels = ax_angles.get_legend_handles_labels()
-    ax_rig.legend(lines + more_lines, labels + more_labels, loc="upper right",
-                  fontsize="x-small", ncol=2)
+    ax_rig.legend(lines + more_lines, labels + more_labels, loc="best", fontsize="x-small",
+                  ncol=2)
 
     # (d) the tracking trajectory in task space.
     marker = "o" if t.size == 1 else None
