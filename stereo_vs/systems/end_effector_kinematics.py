@@ -66,6 +66,8 @@ class EndEffectorKinematics(LeafSystem):
                 f"got {servoed_joint_velocity_indices}"
             )
         self._servoed = indices
+        # (frame of P, p_EP, measured in B, expressed in B), as Drake's point queries take it.
+        self._point_P_in_B = (frame_E, self._p_EP, self._frame_B, self._frame_B)
         n = indices.size
         self._plant_context = plant.CreateDefaultContext()  # scratch only; see docstring
         self._q = self.DeclareVectorInputPort("q", plant.num_positions())
@@ -90,12 +92,7 @@ class EndEffectorKinematics(LeafSystem):
     def _J_full(self) -> np.ndarray:
         """Translational Jacobian of P in B w.r.t. v at the scratch context's q (3 x nv)."""
         return self._plant.CalcJacobianTranslationalVelocity(
-            self._plant_context,
-            JacobianWrtVariable.kV,
-            self._frame_E,
-            self._p_EP,
-            self._frame_B,
-            self._frame_B,
+            self._plant_context, JacobianWrtVariable.kV, *self._point_P_in_B
         )
 
     def _calc_p_BP(self, context, output):
@@ -131,11 +128,6 @@ class EndEffectorKinematics(LeafSystem):
     def _calc_Jqdot_v_BP(self, context, output):
         self._set(context, with_velocities=True)
         bias = self._plant.CalcBiasTranslationalAcceleration(
-            self._plant_context,
-            JacobianWrtVariable.kV,
-            self._frame_E,
-            self._p_EP,
-            self._frame_B,
-            self._frame_B,
+            self._plant_context, JacobianWrtVariable.kV, *self._point_P_in_B
         )
         output.SetFromVector(np.asarray(bias).reshape(3))

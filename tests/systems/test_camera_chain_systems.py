@@ -485,37 +485,34 @@ def test_visual_jacobian_rate_matches_finite_difference():
 
 # ---------------------------------------------------------------- end-effector kinematics
 
-FOUR_LINK_URDF = """<?xml version="1.0"?>
-<robot name="four_link">
-  <link name="base"/>
-  <link name="l1"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
-    ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="l2"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
-    ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="l3"><inertial><mass value="1"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
-    ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <link name="l4"><inertial><mass value="0.5"/><inertia ixx="0.01" iyy="0.01" izz="0.01"
-    ixy="0" ixz="0" iyz="0"/></inertial></link>
-  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/>
-    <origin xyz="0 0 0.4"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100"
-    velocity="5"/></joint>
-  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/>
-    <origin xyz="0.05 0 0"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100"
-    velocity="5"/></joint>
-  <joint name="j3" type="revolute"><parent link="l2"/><child link="l3"/>
-    <origin xyz="0 0.05 0.42"/><axis xyz="0 1 0"/><limit lower="-3" upper="3" effort="100"
-    velocity="5"/></joint>
-  <joint name="j4" type="revolute"><parent link="l3"/><child link="l4"/>
-    <origin xyz="0 0 0.4"/><axis xyz="0 0 1"/><limit lower="-3" upper="3" effort="100"
-    velocity="5"/></joint>
-</robot>
-"""
+# (parent, origin xyz, axis) of the four revolute joints: a TX90-like shoulder/elbow/wrist.
+FOUR_LINK_JOINTS = (
+    ("base", "0 0 0.4", "0 0 1"),
+    ("l1", "0.05 0 0", "0 1 0"),
+    ("l2", "0 0.05 0.42", "0 1 0"),
+    ("l3", "0 0 0.4", "0 0 1"),
+)
+
+
+def four_link_urdf() -> str:
+    inertia = '<inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/>'
+    parts = ['<?xml version="1.0"?>\n<robot name="four_link">\n  <link name="base"/>']
+    for k, (parent, xyz, axis) in enumerate(FOUR_LINK_JOINTS, start=1):
+        parts.append(
+            f'  <link name="l{k}"><inertial><mass value="1"/>{inertia}</inertial></link>\n'
+            f'  <joint name="j{k}" type="revolute"><parent link="{parent}"/>'
+            f'<child link="l{k}"/><origin xyz="{xyz}"/><axis xyz="{axis}"/>'
+            '<limit lower="-3" upper="3" effort="100" velocity="5"/></joint>'
+        )
+    return "\n".join(parts) + "\n</robot>\n"
+
+
 P_EP = np.array([0.03, 0.02, 0.1])  # the marker, off the last joint's axis [m]
 
 
 def make_kinematics(servoed=(0, 1, 2)):
     plant = MultibodyPlant(0.0)
-    Parser(plant).AddModelsFromString(FOUR_LINK_URDF, "urdf")
+    Parser(plant).AddModelsFromString(four_link_urdf(), "urdf")
     plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("base"))
     plant.Finalize()
     return plant, EndEffectorKinematics(plant, plant.GetFrameByName("l4"), P_EP, servoed)
