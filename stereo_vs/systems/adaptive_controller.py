@@ -111,7 +111,9 @@ class AdaptiveRegressorController(LeafSystem):
         self.DeclareStateOutputPort("Theta_hat", self._theta_index)
         self.DeclareStateOutputPort("controller_status", self._status_index)
 
+    @property
     def period_s(self) -> float:
+        """The update period [s]."""
         return self._period_s
 
     def _calc_law(self, context, value):

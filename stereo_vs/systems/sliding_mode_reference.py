@@ -131,7 +131,9 @@ class SlidingModeReference(LeafSystem):
                 {self._cache.ticket()},
             )
 
+    @property
     def period_s(self) -> float:
+        """The update period [s]."""
         return self._period_s
 
     # ---- helpers -------------------------------------------------------------------------
@@ -154,6 +156,7 @@ class SlidingModeReference(LeafSystem):
 
     def _calc_all(self, context, value):
         u = {name: port.Eval(context) for name, port in self._inputs.items()}
+        finite_inputs = bool(np.isfinite(np.concatenate(tuple(u.values()))).all())
         mode = mode_from_value(u["mode"])
         dX_s = sm.visual_error(u["X_s"], u["X_s_desired"])
         dXdot_s = sm.visual_error(u["Xdot_s"], u["Xdot_s_desired"])
@@ -163,8 +166,6 @@ class SlidingModeReference(LeafSystem):
         S_sdelta = sm.surface_error(S_s, S_sd)
         J_s = u["J_s"].reshape(3, 3)
         cond = sm.jacobian_condition_number(J_s)
-        qdot = u["qdot"]
-        finite_inputs = all(np.all(np.isfinite(v)) for v in u.values())
         ok = finite_inputs and cond <= self._cond_limit
         qr_dot = np.zeros(3)
         qr_ddot = np.zeros(3)
@@ -185,14 +186,20 @@ class SlidingModeReference(LeafSystem):
                 ok = False
                 qr_dot = np.zeros(3)
                 qr_ddot = np.zeros(3)
-        finite_qdot = qdot if np.all(np.isfinite(qdot)) else np.zeros(3)
+        if finite_inputs:
+            S_q = sm.joint_error_surface(u["qdot"], qr_dot)  # eq. (25)
+        else:  # keep every output finite: zero what cannot be computed
+            qdot = u["qdot"] if np.isfinite(u["qdot"]).all() else np.zeros(3)
+            S_q = sm.joint_error_surface(qdot, qr_dot)
+            S_sdelta = S_sdelta if np.isfinite(S_sdelta).all() else np.zeros(3)
+            dX_s = dX_s if np.isfinite(dX_s).all() else np.zeros(3)
         value.set_value(
             {
                 "qr_dot": qr_dot,
                 "qr_ddot": qr_ddot,
-                "S_q": sm.joint_error_surface(finite_qdot, qr_dot),  # eq. (25)
-                "S_s_delta": S_sdelta if np.all(np.isfinite(S_sdelta)) else np.zeros(3),
-                "X_s_error": dX_s if np.all(np.isfinite(dX_s)) else np.zeros(3),
+                "S_q": S_q,
+                "S_s_delta": S_sdelta,
+                "X_s_error": dX_s,
                 "reference_status": np.array([min(cond, COND_REPORT_CAP), float(ok)]),
                 "mode": mode,
                 "S_s": S_s,

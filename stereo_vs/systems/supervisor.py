@@ -49,7 +49,9 @@ class Supervisor(LeafSystem):
       4. HOLD_TARGET_LOST when the target estimate is not valid or older than
          ``target_lost_after_s``;
       5. TRACKING otherwise.
-    Non-finite status entries count as "not valid".
+    Non-finite status entries count as "not valid". An estimator whose own ``valid`` flag drops
+    after a staleness time shorter than the ``*_lost_after_s`` here makes that shorter time the
+    effective one.
 
     State: the mode (starts as ``initial_mode``: nothing has been measured yet) and a memory
     vector [time entered, acknowledged restart count, rig latch time, acknowledged non-finite
@@ -60,12 +62,13 @@ class Supervisor(LeafSystem):
         period_s: update period [s].
         rig_moved_min_hold_s: shortest HOLD_RIG_MOVED after a restart [s].
         fault_hold_s: how long a fault is held after the last non-finite torque [s].
-        estimate_status_size: size of the two estimate-status ports (>= 2).
+        estimate_status_size: size of the two estimate-status ports (>= 2; default 8, the
+            layout of ``VisualStateEstimator``'s ``estimate_status``).
         initial_mode: the mode before the first update.
     """
 
     def __init__(self, target_lost_after_s, marker_lost_after_s, period_s=1e-3,
-                 rig_moved_min_hold_s=0.03, fault_hold_s=0.1, estimate_status_size=2,
+                 rig_moved_min_hold_s=0.03, fault_hold_s=0.1, estimate_status_size=8,
                  initial_mode=Mode.HOLD_TARGET_LOST):
         super().__init__()
         if estimate_status_size < 2:
@@ -89,7 +92,9 @@ class Supervisor(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
         self.DeclareStateOutputPort("mode", self._mode_index)
 
+    @property
     def period_s(self) -> float:
+        """The update period [s]."""
         return self._period_s
 
     def _update(self, context, discrete_state):

@@ -58,7 +58,9 @@ class TorqueOutput(LeafSystem):
         self.DeclareStateOutputPort("tx90.torque_commanded", self._tau_index)
         self.DeclareStateOutputPort("torque_status", self._status_index)
 
+    @property
     def period_s(self) -> float:
+        """The update period [s]."""
         return self._period_s
 
     def _update(self, context, discrete_state):

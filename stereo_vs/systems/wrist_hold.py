@@ -63,7 +63,9 @@ class WristHold(LeafSystem):
             {self._cache.ticket()},
         )
 
+    @property
     def period_s(self) -> float:
+        """The update period [s]."""
         return self._period_s
 
     def _calc(self, context, value):

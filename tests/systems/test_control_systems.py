@@ -213,7 +213,7 @@ def simulate_loop(duration_s, theta_initial, adapt=True, target_lost=None):
     if target_lost is None:
         mode = builder.AddSystem(ConstantVectorSource([float(Mode.TRACKING)])).get_output_port()
     else:
-        supervisor = builder.AddSystem(Supervisor(0.1, 0.1))
+        supervisor = builder.AddSystem(Supervisor(0.1, 0.1, estimate_status_size=2))
         statuses = builder.AddSystem(ScheduledStatuses(*target_lost))
         for name in ("target_estimate_status", "end_effector_estimate_status",
                      "orientation_status"):
@@ -322,13 +322,14 @@ def test_port_names_sizes_and_periods():
         {"tx90.torque_commanded": 6, "torque_status": 8},
     )
     assert _ports(Supervisor(0.1, 0.2)) == (
-        {"target_estimate_status": 2, "end_effector_estimate_status": 2,
+        {"target_estimate_status": 8, "end_effector_estimate_status": 8,
          "orientation_status": 5, "torque_status": 8},
         {"mode": 1},
     )
     for system in (make_reference(), make_controller(), WristHold(np.zeros(3), 1, 1, 1),
                    TorqueOutput(TORQUE_LIMIT), Supervisor(0.1, 0.2)):
         assert _periods(system) == [1e-3, 0.0]
+        assert system.period_s == 1e-3
     assert _periods(make_reference(period_s=2e-3)) == [2e-3, 0.0]
 
 
@@ -650,7 +651,8 @@ class _SupervisorBench:
     """Drives a Supervisor tick by tick with fixed inputs."""
 
     def __init__(self, **kwargs):
-        self.dut = Supervisor(target_lost_after_s=0.1, marker_lost_after_s=0.05, **kwargs)
+        self.dut = Supervisor(target_lost_after_s=0.1, marker_lost_after_s=0.05,
+                              estimate_status_size=2, **kwargs)
         self.context = self.dut.CreateDefaultContext()
         self.inputs = {
             "target_estimate_status": [1.0, 0.0], "end_effector_estimate_status": [1.0, 0.0],
