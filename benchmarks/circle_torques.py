@@ -58,7 +58,7 @@ def main():
     RESULTS.mkdir(exist_ok=True)
     plant = make_tx90_plant()
     start = time.perf_counter()
-    X_WB, q_wrist, info = find_placement(plant)
+    X_WB, q_wrist, info = find_placement(plant, return_info=True)
     placement_seconds = time.perf_counter() - start
     omega_max = fastest_omega_within_limits(plant, X_WB, q_wrist, TORQUE_FRACTION,
                                             tolerance=0.005, num_points=400)

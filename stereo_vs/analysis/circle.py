@@ -271,7 +271,7 @@ def find_placement(plant, radius=PAPER_RADIUS, center=PAPER_CENTER,
                    distances=(0.45, 0.50, 0.55, 0.60, 0.65, 0.70),
                    heights=(0.0, 0.1, 0.2, 0.3), num_points=48,
                    elbow_rule_deg=ELBOW_RULE_DEG, limit_margin_deg=10.0, min_shoulder_r=0.15,
-                   torque_fraction=0.8):
+                   torque_fraction=0.8, return_info=False):
     """A base pose and wrist angles for which the whole circle is comfortable and fast.
 
     The choice: the base stands upright on the +y side of the circle, facing its centre
@@ -288,8 +288,8 @@ def find_placement(plant, radius=PAPER_RADIUS, center=PAPER_CENTER,
     margin (each margin scaled by its threshold).
 
     Returns:
-        (X_WB, q_wrist, info) with info = margins at w = 10 rad/s plus ``omega_max`` (coarse)
-        and ``distance``, ``height`` of the chosen candidate.
+        (X_WB, q_wrist), or with ``return_info`` (X_WB, q_wrist, info), info = the margins at
+        w = 10 rad/s plus ``omega_max`` (coarse), ``distance`` and ``height`` of the choice.
 
     Raises:
         RuntimeError: no candidate satisfies the rules.
@@ -326,7 +326,7 @@ def find_placement(plant, radius=PAPER_RADIUS, center=PAPER_CENTER,
                 best, best_key = (X_WB, q_wrist, info), key
     if best is None:
         raise RuntimeError("find_placement: no base pose keeps the circle within the rules")
-    return best
+    return best if return_info else best[:2]
 
 
 def torque_and_speed_fractions(plant, X_WB, q_wrist, omega, num_points=200, **circle):

@@ -35,7 +35,7 @@ def plant():
 
 @pytest.fixture(scope="module")
 def placement(plant):
-    return find_placement(plant)
+    return find_placement(plant, return_info=True)
 
 
 def marker_W(plant, context):
@@ -138,6 +138,11 @@ def test_fastest_omega_is_the_feasibility_boundary(plant, placement):
     tau_bad, qd_bad = torque_and_speed_fractions(plant, X_WB, q_wrist, omega + 0.05,
                                                  num_points=48)
     assert max(tau_bad.max(), qd_bad.max()) > 0.8
+
+
+def test_find_placement_default_returns_pose_and_wrist(plant):
+    X_WB, q_wrist = find_placement(plant, distances=(0.55,), heights=(0.2,))
+    assert isinstance(X_WB, RigidTransform) and q_wrist.shape == (3,)
 
 
 def test_bad_inputs_are_refused(plant):
