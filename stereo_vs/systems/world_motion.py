@@ -19,7 +19,7 @@ from pydrake.geometry import (
     Rgba,
 )
 from pydrake.math import RigidTransform, RotationMatrix
-from pydrake.systems.framework import BasicVector, LeafSystem
+from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from stereo_vs import trajectories
 
@@ -72,8 +72,10 @@ class TargetMotion(LeafSystem):
         # every plant step, the cameras and loggers pull the position).
         self._position_cache = self.DeclareCacheEntry(
             "p_W_target",
-            lambda context, value: value.set_value(self.position(context.get_time())),
-            lambda: AbstractValue.Make(np.zeros(3)),
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make(np.zeros(3)),
+                calc=lambda context, value: value.set_value(self.position(context.get_time())),
+            ),
             {self.time_ticket()},
         )
         ticket = {self._position_cache.ticket()}
@@ -160,8 +162,10 @@ class RigMotion(LeafSystem):
         self._keyframes = rig_keyframes(cameras_config)
         self._pose_cache = self.DeclareCacheEntry(
             "X_WCl",
-            lambda context, value: value.set_value(self.pose(context.get_time())),
-            lambda: AbstractValue.Make(RigidTransform()),
+            ValueProducer(
+                allocate=lambda: AbstractValue.Make(RigidTransform()),
+                calc=lambda context, value: value.set_value(self.pose(context.get_time())),
+            ),
             {self.time_ticket()},
         )
         ticket = {self._pose_cache.ticket()}
