@@ -104,17 +104,18 @@ def arm_energy(q, v, theta):
     return 0.5 * v @ arm_mass_matrix(q, theta) @ v + potential
 
 
-class ArmPlant(LeafSystem):
-    """Continuous plant of the test arm; takes the 6-joint command, uses joints 1-3."""
+class JointPlant(LeafSystem):
+    """Continuous joint-space plant q'' = acceleration(q, q', tau), tau the 6-joint command."""
 
-    def __init__(self, theta, q_initial):
+    def __init__(self, q_initial, acceleration):
         super().__init__()
-        self._theta = np.asarray(theta, dtype=float)
+        n = len(q_initial)
+        self._n, self._acceleration = n, acceleration
         self._tau = self.DeclareVectorInputPort("tau", 6)
-        self.DeclareContinuousState(BasicVector(np.concatenate([q_initial, np.zeros(3)])), 3, 3, 0)
-        for name, part in (("q", slice(0, 3)), ("qdot", slice(3, 6))):
+        self.DeclareContinuousState(BasicVector(np.concatenate([q_initial, np.zeros(n)])), n, n, 0)
+        for name, part in (("q", slice(0, n)), ("qdot", slice(n, 2 * n))):
             self.DeclareVectorOutputPort(
-                name, 3,
+                name, n,
                 lambda c, o, part=part: o.SetFromVector(
                     c.get_continuous_state_vector().CopyToVector()[part]
                 ),
@@ -123,8 +124,14 @@ class ArmPlant(LeafSystem):
 
     def DoCalcTimeDerivatives(self, context, derivatives):
         x = context.get_continuous_state_vector().CopyToVector()
-        a = arm_acceleration(x[:3], x[3:], self._tau.Eval(context)[:3], self._theta)
-        derivatives.get_mutable_vector().SetFromVector(np.concatenate([x[3:], a]))
+        q, v = x[: self._n], x[self._n :]
+        a = self._acceleration(q, v, self._tau.Eval(context))
+        derivatives.get_mutable_vector().SetFromVector(np.concatenate([v, a]))
+
+
+def arm_plant():
+    """The test arm with the true parameters; joints 1-3 of the 6-joint command."""
+    return JointPlant(Q_INITIAL, lambda q, v, tau: arm_acceleration(q, v, tau[:3], THETA_TRUE))
 
 
 class ArmVisualSpace(LeafSystem):
@@ -199,7 +206,7 @@ def simulate_loop(duration_s, theta_initial, adapt=True, target_lost=None):
     -> TorqueOutput -> arm. The mode is TRACKING, or comes from the Supervisor fed with a
     target loss during ``target_lost = (t_lost, t_back)``. Returns the logs by name."""
     builder = DiagramBuilder()
-    plant = builder.AddSystem(ArmPlant(THETA_TRUE, Q_INITIAL))
+    plant = builder.AddSystem(arm_plant())
     camera = builder.AddSystem(ArmVisualSpace(A_TRUE, A_HAT))
     target = builder.AddSystem(CircleTarget(A_TRUE))
     reference = builder.AddSystem(SlidingModeReference(**GAINS))
@@ -546,34 +553,12 @@ def test_controller_evaluates_the_regressor_once_per_tick():
 
 
 # ---- WristHold ---------------------------------------------------------------------------
-class WristJoints(LeafSystem):
-    """Six unit-inertia joints with viscous friction and a constant load on the wrist."""
-
-    def __init__(self, q_initial, load):
-        super().__init__()
-        self._tau = self.DeclareVectorInputPort("tau", 6)
-        self._load = np.asarray(load, dtype=float)
-        self.DeclareContinuousState(BasicVector(np.concatenate([q_initial, np.zeros(6)])), 6, 6, 0)
-        for name, part in (("q", slice(0, 6)), ("qdot", slice(6, 12))):
-            self.DeclareVectorOutputPort(
-                name, 6,
-                lambda c, o, part=part: o.SetFromVector(
-                    c.get_continuous_state_vector().CopyToVector()[part]
-                ),
-                {self.xc_ticket()},
-            )
-
-    def DoCalcTimeDerivatives(self, context, derivatives):
-        x = context.get_continuous_state_vector().CopyToVector()
-        a = self._tau.Eval(context) - 0.5 * x[6:] + self._load
-        derivatives.get_mutable_vector().SetFromVector(np.concatenate([x[6:], a]))
-
-
 def test_wrist_hold_reaches_the_held_angles_against_a_load():
     q_hold = np.array([0.3, -0.5, 1.0])
     load = np.array([0, 0, 0, 2.0, -1.5, 0.5])  # N m, would leave a P-only offset of load/Kp
     builder = DiagramBuilder()
-    joints = builder.AddSystem(WristJoints(np.zeros(6), load))
+    # Six unit-inertia joints with viscous friction 0.5 N m s/rad and a constant load.
+    joints = builder.AddSystem(JointPlant(np.zeros(6), lambda q, v, tau: tau - 0.5 * v + load))
     dut = builder.AddSystem(WristHold(q_hold, Kp=50.0, Ki=100.0, Kd=10.0, integral_limit=1.0))
     torque = builder.AddSystem(TorqueOutput(TORQUE_LIMIT))
     zero = builder.AddSystem(ConstantVectorSource(np.zeros(3)))
