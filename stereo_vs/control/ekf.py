@@ -32,6 +32,7 @@ at their capture time on a short history of estimates (:func:`apply_at_capture_t
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import NamedTuple
 
@@ -60,6 +61,27 @@ def transition(dt) -> np.ndarray:
     return np.eye(STATE_SIZE) + dt[..., None, None] * _A + 0.5 * (dt**2)[..., None, None] * _A2
 
 
+def _noise_pattern(i: int, j: int) -> np.ndarray:
+    """The (9, 9) block pattern of entry (i, j) of the per-axis 3x3 matrix, both triangles."""
+    E = np.zeros((3, 3))
+    E[i, j] = E[j, i] = 1.0
+    return np.kron(E, _I3)
+
+
+# Q(dt) = q sum_k dt^k / c_k N_k: the entries of the per-axis matrix that carry dt^k.
+_NOISE_POWERS = np.array([5, 4, 3, 2, 1])
+_NOISE_DIVISORS = np.array([20.0, 8.0, 3.0, 2.0, 1.0])
+_NOISE_PATTERNS = np.array(
+    [
+        _noise_pattern(0, 0),
+        _noise_pattern(0, 1),
+        0.5 * _noise_pattern(0, 2) + _noise_pattern(1, 1),  # dt^3/6 off-diagonal, dt^3/3
+        _noise_pattern(1, 2),
+        _noise_pattern(2, 2),
+    ]
+).reshape(5, -1)
+
+
 def process_noise(dt, q_jerk: float) -> np.ndarray:
     """``Q(dt) = int_0^dt F(s) G q G^T F(s)^T ds`` for white jerk of density ``q_jerk``.
 
@@ -68,15 +90,9 @@ def process_noise(dt, q_jerk: float) -> np.ndarray:
     """
     if not q_jerk >= 0.0:
         raise ValueError(f"q_jerk must be >= 0; got {q_jerk!r}")
-    t = np.asarray(dt, dtype=float)[..., None, None]
-    per_axis = q_jerk * np.block(
-        [
-            [t**5 / 20.0, t**4 / 8.0, t**3 / 6.0],
-            [t**4 / 8.0, t**3 / 3.0, t**2 / 2.0],
-            [t**3 / 6.0, t**2 / 2.0, t],
-        ]
-    )
-    return np.kron(per_axis, _I3)
+    dt = np.asarray(dt, dtype=float)
+    coefficients = q_jerk * dt[..., None] ** _NOISE_POWERS / _NOISE_DIVISORS
+    return (coefficients @ _NOISE_PATTERNS).reshape(dt.shape + (STATE_SIZE, STATE_SIZE))
 
 
 def symmetrise(P: np.ndarray) -> np.ndarray:
@@ -195,11 +211,12 @@ def measurement_function(
     return z_pred, H, depths
 
 
+@functools.lru_cache(maxsize=64)
 def chi_square_quantile(probability: float, dof: int) -> float:
     """Inverse CDF of the chi-square distribution for an even number of degrees of freedom.
 
     For ``dof = 2 m``: ``CDF(x) = 1 - exp(-x/2) sum_{i<m} (x/2)^i / i!``; solved by bisection
-    (done once per filter, not per tick). The innovation gate's threshold.
+    (cached: computed once per (probability, dof)). The innovation gate's threshold.
     """
     if dof <= 0 or dof % 2:
         raise ValueError(f"dof must be a positive even integer; got {dof!r}")

@@ -53,6 +53,7 @@ _V_B_PREVIOUS = slice(17, 20)
 _META_SIZE = 20
 _NIS_CAP = 1e12
 _SAME_CAPTURE_TOL_S = 1e-9
+_ZEROS9 = np.zeros(ekf.STATE_SIZE)
 _CAPTURE_TIME_ENTRIES = [
     measurement.CAPTURE_TIME,
     measurement.PER_CAMERA + measurement.CAPTURE_TIME,
@@ -180,6 +181,7 @@ class VisualStateEstimator(LeafSystem):
         self._coast_stds = (float(coast_rate_stds[0]), float(coast_rate_stds[1]))
         self._slots = int(math.ceil(history_s / period_s - 1e-9)) + 1
         self._F = ekf.transition(self._period)
+        self._F_T = self._F.T.copy()
         self._Q = ekf.process_noise(self._period, self._q_jerk)
 
         self._pixels_port = self.DeclareVectorInputPort(measurement.port_name(marker), 8)
@@ -266,13 +268,13 @@ class VisualStateEstimator(LeafSystem):
                 self._encoders,
             )
         elif abs(dt - self._period) < 1e-12:
-            x, P = self._F @ x, ekf.symmetrise(self._F @ P @ self._F.T + self._Q)
+            x, P = self._F @ x, ekf.symmetrise(self._F @ P @ self._F_T + self._Q)
         else:
             x, P = ekf.predict(x, P, dt, self._q_jerk)
         head = (head + 1) % self._slots
         history.times[head], history.x[head], history.P[head] = now, x, P
         meta[_HEAD] = head
-        if not (np.isfinite(x).all() and np.isfinite(P).all()):
+        if not math.isfinite(x.sum() + P.sum()):  # any NaN or inf propagates into the sum
             self._lose_lock(meta, history)
 
     def _lose_lock(self, meta, history):
@@ -392,27 +394,27 @@ class VisualStateEstimator(LeafSystem):
         return True
 
     def _write_outputs(self, now, meta, history, discrete_state):
-        status = np.zeros(len(STATUS_FIELDS))
         since = meta[_LAST_ACCEPTED] if meta[_LAST_ACCEPTED] > ekf.EMPTY_SLOT_TIME else None
-        status[STATUS_INDEX["time_since_measurement_s"]] = now - (
-            since if since is not None else meta[_FIRST_TICK]
-        )
+        time_since = now - (since if since is not None else meta[_FIRST_TICK])
+        position_std, valid = 0.0, 0.0
+        x = _ZEROS9
         if meta[_INITIALISED]:
             head = int(meta[_HEAD])
             x, P = history.x[head], history.P[head]
-            discrete_state.get_mutable_vector(self._p_state).SetFromVector(x[ekf.POSITION])
-            discrete_state.get_mutable_vector(self._v_state).SetFromVector(x[ekf.VELOCITY])
-            discrete_state.get_mutable_vector(self._a_state).SetFromVector(x[ekf.ACCELERATION])
-            status[STATUS_INDEX["position_std_m"]] = math.sqrt(max(np.trace(P[:3, :3]), 0.0))
-            status[STATUS_INDEX["valid"]] = float(
-                status[STATUS_INDEX["time_since_measurement_s"]] <= self._stale_after
-            )
-        else:
-            for group in (self._p_state, self._v_state, self._a_state):
-                discrete_state.get_mutable_vector(group).SetFromVector(np.zeros(3))
-        status[STATUS_INDEX["accepted_count"]] = meta[_ACCEPTED]
-        status[STATUS_INDEX["rejected_count"]] = meta[_REJECTED]
-        status[STATUS_INDEX["reinitialisation_count"]] = meta[_REINITIALISED]
-        status[STATUS_INDEX["dropped_count"]] = meta[_DROPPED]
-        status[STATUS_INDEX["last_nis"]] = meta[_LAST_NIS]
-        discrete_state.get_mutable_vector(self._status_state).SetFromVector(status)
+            position_std = math.sqrt(max(P[0, 0] + P[1, 1] + P[2, 2], 0.0))
+            valid = float(time_since <= self._stale_after)
+        discrete_state.get_mutable_vector(self._p_state).SetFromVector(x[ekf.POSITION])
+        discrete_state.get_mutable_vector(self._v_state).SetFromVector(x[ekf.VELOCITY])
+        discrete_state.get_mutable_vector(self._a_state).SetFromVector(x[ekf.ACCELERATION])
+        # In STATUS_FIELDS order.
+        status = discrete_state.get_mutable_vector(self._status_state).get_mutable_value()
+        status[:] = (
+            valid,
+            time_since,
+            meta[_ACCEPTED],
+            meta[_REJECTED],
+            meta[_REINITIALISED],
+            position_std,
+            meta[_DROPPED],
+            meta[_LAST_NIS],
+        )

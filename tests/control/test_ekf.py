@@ -300,3 +300,36 @@ def test_encoder_prediction_moves_by_the_known_input():
     np.testing.assert_allclose(np.diag(P1)[:3], 1e-4 + 1e-4 * 1e-3)
     np.testing.assert_allclose(np.diag(P1)[3:6], 0.02**2)
     np.testing.assert_array_equal(P1[:3, 3:], 0.0)
+
+
+@pytest.mark.parametrize("camera", [0, 1])
+def test_viewing_ray_is_the_unobservable_direction(camera):
+    """Moving the point along the camera's viewing ray leaves its pixel unchanged."""
+    rig = make_rig()
+    x = np.r_[0.15, -0.1, 1.6, np.zeros(6)]
+    ray = ekf.viewing_ray(x[:3], rig, camera)
+    used = (camera == 0, camera == 1)
+    z = ekf.measurement_function(x, used, rig)[0]
+    for s in (-0.5, 0.3, 1.0):
+        moved = x.copy()
+        moved[:3] += s * ray
+        np.testing.assert_allclose(ekf.measurement_function(moved, used, rig)[0], z, atol=1e-9)
+    assert np.linalg.norm(ray) == pytest.approx(1.0)
+
+
+def test_rate_restraint_is_a_kalman_update_along_the_ray_only():
+    rng = np.random.default_rng(21)
+    d = np.array([0.1, -0.2, 1.0])
+    d /= np.linalg.norm(d)
+    x = np.r_[0, 0, 1.5, rng.normal(size=3), 10 * rng.normal(size=3)]
+    P = np.diag([1e-4] * 3 + [1.0] * 3 + [100.0] * 3)
+    x1, P1 = ekf.restrain_rates_along(x, P, 3 * d, 0.5, 5.0)  # direction need not be unit
+    H = np.zeros((2, 9))
+    H[0, 3:6], H[1, 6:9] = d, d
+    P_info = np.linalg.inv(np.linalg.inv(P) + H.T @ np.diag([1 / 0.25, 1 / 25.0]) @ H)
+    np.testing.assert_allclose(P1, P_info, rtol=1e-9, atol=1e-12)
+    # Along d the rate shrinks by the variance ratio; across d nothing changes.
+    assert d @ x1[3:6] == pytest.approx(d @ x[3:6] * 0.25 / (1.0 + 0.25))
+    across = np.eye(3) - np.outer(d, d)
+    np.testing.assert_allclose(across @ x1[3:6], across @ x[3:6], atol=1e-12)
+    np.testing.assert_allclose(x1[:3], x[:3])
