@@ -1,6 +1,7 @@
 """The stereo-vs command line, in-process through main([...]) (one console-script subprocess)."""
 
 import json
+import re
 import shutil
 import subprocess
 
@@ -8,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from stereo_vs.cli import OUTPUT_FILES, main, summary_lines
+from stereo_vs.cli import OUTPUT_FILES, _progress_bar, main, summary_lines
 from stereo_vs.metrics import METRIC_KEYS
 from stereo_vs.plotting import DPI, FIGURE_SIZE_IN
 from stereo_vs.scenario import bundled_scenarios, load_scenario
@@ -143,3 +144,24 @@ def test_diagram_without_dot_writes_the_dot_text(tmp_path, monkeypatch, capsys):
     assert not svg.exists()
     assert (tmp_path / "defaults.dot").read_text().lstrip().startswith("digraph")
     assert "'dot' not found" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_meshcat_prints_its_url_and_runs(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(["simulate", "defaults", "--duration", "0.05", "--out", str(out), "--meshcat",
+                 "--quiet"]) == 0
+    stdout = capsys.readouterr().out
+    assert re.search(r"^Meshcat: http://\S+:\d+", stdout, re.MULTILINE)
+    assert "<html" in (out / "replay.html").read_text()[:2000].lower()
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["sim_time_s"] == pytest.approx(0.05)
+
+
+def test_progress_bar_follows_the_simulated_time(capsys):
+    bar, progress = _progress_bar(0.3, disable=False)
+    for t in (0.1, 0.2, 0.3):
+        progress(t, 0.3)
+    assert bar.n == pytest.approx(0.3)
+    bar.close()
+    assert "0.30/0.30 s sim" in capsys.readouterr().err
