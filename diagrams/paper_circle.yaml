@@ -41,6 +41,8 @@ cameras:
       roll_deg: -3.0
 controller:
   q_wrist_deg: [0.0, 33.8, 0.0]
+  supervisor:
+    hold_on_rig_moved: false
   virtual_camera:
     workspace_min_V: [-0.6, -0.6, 0.9]
     workspace_max_V: [0.6, 0.6, 2.8]

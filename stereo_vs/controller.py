@@ -165,6 +165,9 @@ def make_controller(scenario: Scenario) -> Controller:
             residual_jump_m=e.orientation_residual_jump_m,
             jumps_to_restart=e.orientation_jumps_to_restart,
             prior_R_ClB=prior_R_ClB(scenario),
+            # Pair each capture with forward kinematics 1 ms after it arrives.
+            period_s=scenario.cameras.period_s,
+            offset_s=scenario.cameras.latency_s + h,
         ),
     )
     builder.Connect(kin.GetOutputPort("p_BP"), orient.GetInputPort("p_B_end_effector"))
@@ -207,7 +210,7 @@ def make_controller(scenario: Scenario) -> Controller:
     sup = builder.AddNamedSystem(
         "supervisor",
         Supervisor(c.supervisor.target_lost_after_s, c.supervisor.marker_lost_after_s,
-                   period_s=h),
+                   period_s=h, hold_on_rig_moved=c.supervisor.hold_on_rig_moved),
     )
 
     # Sliding-mode nominal reference (eqs. 19-25).
@@ -222,13 +225,18 @@ def make_controller(scenario: Scenario) -> Controller:
         (ee.GetOutputPort("Xdot_s"), "Xdot_s"),
         (tgt.GetOutputPort("X_s"), "X_s_desired"),
         (tgt.GetOutputPort("Xdot_s"), "Xdot_s_desired"),
-        (tgt.GetOutputPort("Xddot_s"), "Xddot_s_desired"),
         (jac.GetOutputPort("J_s"), "J_s"),
         (jac.GetOutputPort("Jdot_s"), "Jdot_s"),
         (v_split.get_output_port(0), "qdot"),
         (sup.GetOutputPort("mode"), "mode"),
     ):
         builder.Connect(src, smr.GetInputPort(dst))
+    if g.desired_acceleration_feedforward:
+        builder.Connect(tgt.GetOutputPort("Xddot_s"), smr.GetInputPort("Xddot_s_desired"))
+    else:
+        no_ff = builder.AddNamedSystem("no_acceleration_feedforward",
+                                       ConstantVectorSource(np.zeros(3)))
+        builder.Connect(no_ff.get_output_port(), smr.GetInputPort("Xddot_s_desired"))
 
     # Adaptive regressor control (eqs. 26-27), the wrist hold, and the torque output stage.
     adaptive = builder.AddNamedSystem(

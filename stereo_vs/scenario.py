@@ -186,6 +186,9 @@ class GainsConfig:
     Kd: list[float] = _vec(400.0, 400.0, 120.0)  # [N m s/rad]
     Gamma: float = 0.02  # adaptation gain (scalar times identity)
     adapt: bool = True
+    # Feed the target's estimated visual acceleration forward into Xs_r'' (METHOD_NOTES 8);
+    # False uses zero, trading lag for less EKF acceleration noise in the torque.
+    desired_acceleration_feedforward: bool = True
     hold_damping: list[float] = _vec(60.0, 60.0, 20.0)  # [N m s/rad]
     wrist_Kp: list[float] = _vec(300.0, 200.0, 60.0)
     wrist_Ki: list[float] = _vec(50.0, 50.0, 10.0)
@@ -198,7 +201,7 @@ class EstimationConfig:
     ekf_pixel_std_px: float = 0.5
     ekf_gate_probability: float = 0.999
     orientation_window: int = 60  # pairs in the Kabsch window
-    orientation_min_spread_m: float = 0.02
+    orientation_min_spread_m: float = 0.05
     orientation_residual_jump_m: float = 0.03
     orientation_jumps_to_restart: int = 3
 
@@ -207,6 +210,9 @@ class EstimationConfig:
 class SupervisorConfig:
     target_lost_after_s: float = 0.15
     marker_lost_after_s: float = 0.3
+    # True: hold while a moved rig's orientation is re-estimated (Fig. 6 h); False: keep
+    # servoing with the last estimate (the paper's III-F simulation).
+    hold_on_rig_moved: bool = True
 
 
 @dataclasses.dataclass

@@ -1,4 +1,4 @@
-"""The controller Diagram: its interface, and that its beliefs carry exactly the configured errors."""
+"""The controller Diagram: its interface, and that its beliefs carry the configured errors."""
 
 import numpy as np
 import pytest

@@ -61,7 +61,9 @@ def rig_moved_update(orientation_status, restart_reference, latch_time, now, min
     ``latch_time`` is when the latch was set (negative: not latched).
     The latch is set when ``restart_count`` exceeds the acknowledged count; it is cleared at
     the first tick on which the orientation is valid and at least ``min_hold_s`` has passed
-    since it was set (the count is then acknowledged). Rig moved = not valid, or latched.
+    since it was set (the count is then acknowledged). Rig moved = latched: before the first
+    fit the orientation is "not valid" too, but the controller then servoes with its prior
+    R_ClB (that motion is what produces the Kabsch data), so only a restart latches.
     Non-finite entries count as "not valid".
     """
     valid = float(orientation_status[0])
@@ -75,7 +77,7 @@ def rig_moved_update(orientation_status, restart_reference, latch_time, now, min
         restart_reference = max(restart_reference, restart_count)
     elif latch_time < 0.0 and is_valid:
         restart_reference = max(restart_reference, restart_count)
-    return (not is_valid) or latch_time >= 0.0, restart_reference, latch_time
+    return latch_time >= 0.0, restart_reference, latch_time
 
 
 def fault_update(torque_status, nonfinite_reference, fault_until, now, fault_hold_s):

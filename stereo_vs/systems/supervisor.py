@@ -44,8 +44,9 @@ class Supervisor(LeafSystem):
          ``fault_hold_s`` (or torque_status is not finite);
       2. HOLD_MARKER_LOST when the end-effector estimate is not valid or its last measurement
          is older than ``marker_lost_after_s``;
-      3. HOLD_RIG_MOVED while the orientation is not valid, or after its restart count grew,
-         until it is valid again (at least ``rig_moved_min_hold_s`` after the restart);
+      3. HOLD_RIG_MOVED after the orientation's restart count grew, until it is valid again
+         (at least ``rig_moved_min_hold_s`` after the restart), if ``hold_on_rig_moved``;
+         before the first fit the prior R_ClB is used and the arm servoes;
       4. HOLD_TARGET_LOST when the target estimate is not valid or older than
          ``target_lost_after_s``;
       5. TRACKING otherwise.
@@ -65,11 +66,14 @@ class Supervisor(LeafSystem):
         estimate_status_size: size of the two estimate-status ports (>= 2; default 8, the
             layout of ``VisualStateEstimator``'s ``estimate_status``).
         initial_mode: the mode before the first update.
+        hold_on_rig_moved: False keeps servoing through a rig move with the last orientation
+            estimate until the new one is fitted (the paper's Section III-F simulation, which
+            relies on the controller's robustness to J_s errors); True holds (Fig. 6 h).
     """
 
     def __init__(self, target_lost_after_s, marker_lost_after_s, period_s=1e-3,
                  rig_moved_min_hold_s=0.03, fault_hold_s=0.1, estimate_status_size=8,
-                 initial_mode=Mode.HOLD_TARGET_LOST):
+                 initial_mode=Mode.HOLD_TARGET_LOST, hold_on_rig_moved=True):
         super().__init__()
         if estimate_status_size < 2:
             raise ValueError("estimate_status_size must be at least 2")
@@ -78,6 +82,7 @@ class Supervisor(LeafSystem):
         self._period_s = float(period_s)
         self._rig_moved_min_hold_s = float(rig_moved_min_hold_s)
         self._fault_hold_s = float(fault_hold_s)
+        self._hold_on_rig_moved = bool(hold_on_rig_moved)
         self._target = self.DeclareVectorInputPort("target_estimate_status", estimate_status_size)
         self._marker = self.DeclareVectorInputPort(
             "end_effector_estimate_status", estimate_status_size
@@ -112,7 +117,7 @@ class Supervisor(LeafSystem):
         mode = modes.select_mode(
             fault=fault,
             marker_lost=modes.estimate_lost(self._marker.Eval(context), self._marker_lost_after_s),
-            rig_moved=rig_moved,
+            rig_moved=rig_moved and self._hold_on_rig_moved,
             target_lost=modes.estimate_lost(self._target.Eval(context), self._target_lost_after_s),
         )
         if float(mode) != old_mode:

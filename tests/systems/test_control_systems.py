@@ -692,6 +692,21 @@ def test_supervisor_rig_moved_latch():
     assert bench.tick() == Mode.TRACKING
 
 
+def test_supervisor_servoes_with_the_prior_before_the_first_fit():
+    # No fit yet (valid 0, no restart): the prior R_ClB is used, the arm must move to give
+    # the Kabsch window its data, so this is not a hold.
+    bench = _SupervisorBench()
+    assert bench.tick(orientation_status=[0.0, 0.0, 2.0, 0.0, 2.0]) == Mode.TRACKING
+    # After a restart, the same invalid status holds.
+    assert bench.tick(orientation_status=[0.0, 0.0, 2.0, 1.0, 5.0]) == Mode.HOLD_RIG_MOVED
+
+
+def test_supervisor_can_servo_through_a_rig_move():
+    bench = _SupervisorBench(hold_on_rig_moved=False)
+    assert bench.tick() == Mode.TRACKING
+    assert bench.tick(orientation_status=[0.0, 0.0, 2.0, 1.0, 5.0]) == Mode.TRACKING
+
+
 # ---- closed loop -------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def adaptive_run():
