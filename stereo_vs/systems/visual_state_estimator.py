@@ -46,11 +46,12 @@ STATUS_INDEX = {name: k for k, name in enumerate(STATUS_FIELDS)}
     _CONSECUTIVE_REJECTIONS,
     _LAST_NIS,
     _HAVE_ENCODERS,  # 1 once p_B, v_B of a previous tick are stored
-    _LAST_STEREO,  # capture time of the last accepted two-camera measurement [s]
-) = range(14)
-_P_B_PREVIOUS = slice(14, 17)
-_V_B_PREVIOUS = slice(17, 20)
-_META_SIZE = 20
+    _SEEN_LEFT,  # capture time of the last accepted measurement that used the left camera [s]
+    _SEEN_RIGHT,  # the same for the right camera [s]
+) = range(15)
+_P_B_PREVIOUS = slice(15, 18)
+_V_B_PREVIOUS = slice(18, 21)
+_META_SIZE = 21
 _NIS_CAP = 1e12
 _SAME_CAPTURE_TOL_S = 1e-9
 _ZEROS9 = np.zeros(ekf.STATE_SIZE)
@@ -99,7 +100,8 @@ class VisualStateEstimator(LeafSystem):
     capture order. The innovation gate uses the chi-square quantile of ``gate_probability``.
 
     Initialisation: from the triangulation (:func:`triangulate_stereo`) of the first pair of
-    valid pixels with one capture time, with the covariance of :func:`ekf.initial_state`.
+    valid pixels exposed at most ``max_pair_skew_s`` apart (dated by the later exposure),
+    with the covariance of :func:`ekf.initial_state`.
     Re-initialisation (counted): when the covariance is no longer finite and positive
     definite, after ``max_consecutive_rejections`` gated measurements in a row (lost lock,
     e.g. the marker jumped), or when a stereo pair arrives more than ``stale_after_s`` after
@@ -129,6 +131,7 @@ class VisualStateEstimator(LeafSystem):
         initial_acceleration_std: float = 30.0,
         coast_after_s: float = 0.1,
         coast_rate_stds: tuple[float, float] = (1.0, 10.0),
+        max_pair_skew_s: float = 0.015,
     ):
         """
         Args:
@@ -146,10 +149,12 @@ class VisualStateEstimator(LeafSystem):
             encoder_model: noise of the encoder-driven prediction (default ``EncoderModel()``).
             initial_velocity_std, initial_acceleration_std: prior stds at (re)initialisation
                 [m/s], [m/s^2].
-            coast_after_s: after this long without a two-camera measurement [s], each
+            coast_after_s: when the other camera has not been used for this long [s], each
                 one-camera update also restrains the velocity and acceleration along that
                 camera's ray to zero (:func:`ekf.restrain_rates_along`), with the stds
                 ``coast_rate_stds`` [m/s], [m/s^2] (the depth coasts instead of drifting).
+            max_pair_skew_s: largest difference of the two cameras' capture times for a
+                pair to (re)initialise from by triangulation [s].
         """
         super().__init__()
         measurement.port_name(marker)  # raises on an unknown marker
@@ -177,6 +182,7 @@ class VisualStateEstimator(LeafSystem):
         self._use_encoders = bool(use_encoders)
         self._encoders = encoder_model if encoder_model is not None else ekf.EncoderModel()
         self._initial_stds = (float(initial_velocity_std), float(initial_acceleration_std))
+        self._max_pair_skew = float(max_pair_skew_s)
         self._coast_after = float(coast_after_s)
         self._coast_stds = (float(coast_rate_stds[0]), float(coast_rate_stds[1]))
         self._slots = int(math.ceil(history_s / period_s - 1e-9)) + 1
@@ -194,9 +200,9 @@ class VisualStateEstimator(LeafSystem):
         history0 = np.zeros(n * (1 + ekf.STATE_SIZE + ekf.STATE_SIZE**2))
         history0[:n] = ekf.EMPTY_SLOT_TIME
         meta0 = np.zeros(_META_SIZE)
-        meta0[[_CAPTURE_LEFT, _CAPTURE_RIGHT, _LAST_ACCEPTED, _FIRST_TICK, _LAST_STEREO]] = (
-            ekf.EMPTY_SLOT_TIME
-        )
+        meta0[
+            [_CAPTURE_LEFT, _CAPTURE_RIGHT, _LAST_ACCEPTED, _FIRST_TICK, _SEEN_LEFT, _SEEN_RIGHT]
+        ] = ekf.EMPTY_SLOT_TIME
         self._p_state = self.DeclareDiscreteState(3)
         self._v_state = self.DeclareDiscreteState(3)
         self._a_state = self.DeclareDiscreteState(3)
@@ -308,15 +314,22 @@ class VisualStateEstimator(LeafSystem):
         both_now = len(fresh) == 2 and (
             abs(capture_times[0] - capture_times[1]) <= _SAME_CAPTURE_TOL_S
         )
+        # A stereo pair to (re)initialise from: both cameras' latest pixels valid (one of them
+        # new), exposed at most max_pair_skew_s apart; it is dated by the later exposure.
+        pair = (
+            bool(valid.all())
+            and abs(capture_times[0] - capture_times[1]) <= self._max_pair_skew
+            and max(capture_times) <= now + _SAME_CAPTURE_TOL_S
+        )
+        t_pair = max(capture_times)
         if not meta[_INITIALISED]:
-            t_c = capture_times[0]
-            if both_now and self._initialise(now, pixels, t_c, meta, history, encoders):
+            if pair and self._initialise(now, pixels, t_pair, meta, history, encoders):
                 return
             meta[_DROPPED] += len(fresh)
             return
-        if both_now and capture_times[0] - meta[_LAST_ACCEPTED] > self._stale_after:
+        if pair and t_pair - meta[_LAST_ACCEPTED] > self._stale_after:
             self._lose_lock(meta, history)  # stale: restart rather than gate against it
-            self._initialise(now, pixels, capture_times[0], meta, history, encoders)
+            self._initialise(now, pixels, t_pair, meta, history, encoders)
             return
         groups = (
             [fresh] if both_now else [[c] for c in sorted(fresh, key=capture_times.__getitem__)]
@@ -330,8 +343,8 @@ class VisualStateEstimator(LeafSystem):
             self._lose_lock(meta, history)
         else:
             return
-        if both_now:  # re-initialise at once from the current pair
-            self._initialise(now, pixels, capture_times[0], meta, history, encoders)
+        if pair:  # re-initialise at once from the current pair
+            self._initialise(now, pixels, t_pair, meta, history, encoders)
 
     def _apply(self, cameras, pixels, capture_time, meta, history):
         intrinsics = (self._rig.left, self._rig.right)
@@ -363,9 +376,10 @@ class VisualStateEstimator(LeafSystem):
             meta[_CONSECUTIVE_REJECTIONS] += 1.0
             return
         history.x[:], history.P[:] = out.history.x, out.history.P
-        if len(cameras) == 2:
-            meta[_LAST_STEREO] = max(meta[_LAST_STEREO], capture_time)
-        elif capture_time - meta[_LAST_STEREO] > self._coast_after:
+        seen = (_SEEN_LEFT, _SEEN_RIGHT)
+        for camera in cameras:
+            meta[seen[camera]] = max(meta[seen[camera]], capture_time)
+        if len(cameras) == 1 and capture_time - meta[seen[1 - cameras[0]]] > self._coast_after:
             head = int(meta[_HEAD])
             ray = ekf.viewing_ray(history.x[head][ekf.POSITION], self._rig, cameras[0])
             history.x[head], history.P[head] = ekf.restrain_rates_along(
@@ -390,7 +404,7 @@ class VisualStateEstimator(LeafSystem):
         history.times[head], history.x[head], history.P[head] = now, x, P
         meta[_INITIALISED] = 1.0
         meta[_CONSECUTIVE_REJECTIONS] = 0.0
-        meta[_LAST_ACCEPTED] = meta[_LAST_STEREO] = capture_time
+        meta[_LAST_ACCEPTED] = meta[_SEEN_LEFT] = meta[_SEEN_RIGHT] = capture_time
         return True
 
     def _write_outputs(self, now, meta, history, discrete_state):

@@ -333,3 +333,29 @@ def test_rate_restraint_is_a_kalman_update_along_the_ray_only():
     across = np.eye(3) - np.outer(d, d)
     np.testing.assert_allclose(across @ x1[3:6], across @ x[3:6], atol=1e-12)
     np.testing.assert_allclose(x1[:3], x[:3])
+
+
+def test_apply_at_capture_time_with_encoders_shifts_later_positions_only():
+    """Encoder model: a correction at t_c moves every later position by the same offset and
+    keeps the encoder-given velocities and accelerations of the later slots."""
+    rig = make_rig()
+    model = ekf.EncoderModel()
+    rng = np.random.default_rng(4)
+    n = 12
+    times = 0.5 + 1e-3 * np.arange(n)
+    xs = np.column_stack([0.01 * rng.normal(size=(n, 3)) + [0, 0, 1.5], rng.normal(size=(n, 6))])
+    Ps = np.array([ekf.predict_with_encoders(xs[0], np.eye(9) * 1e-4, 1e-3, 0, 0, 0, model)[1]] * n)
+    hist = ekf.History(times, xs, Ps)
+    t_c = times[4]  # on a slot: no interpolation
+    z = ekf.measurement_function(
+        xs[4] + np.r_[0.003, -0.002, 0.01, np.zeros(6)], (True, True), rig
+    )[0]
+    out = ekf.apply_at_capture_time(hist, t_c, z, (True, True), rig, 0.09, 0.0, encoders=model)
+    assert out.result.accepted
+    shift = out.result.x[:3] - xs[4, :3]
+    assert np.linalg.norm(shift) > 1e-3
+    np.testing.assert_allclose(out.history.x[4:, :3], xs[4:, :3] + shift, atol=1e-12)
+    np.testing.assert_array_equal(out.history.x[4:, 3:], xs[4:, 3:])
+    np.testing.assert_array_equal(out.history.x[:4], xs[:4])
+    later_var = np.diag(out.history.P[-1])[:3] - np.diag(out.result.P)[:3]
+    np.testing.assert_allclose(later_var, model.position_random_walk * (times[-1] - t_c), rtol=1e-9)

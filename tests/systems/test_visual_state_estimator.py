@@ -58,6 +58,7 @@ class Cameras:
     outlier_frames: tuple = ()  # frame indices whose left pixel jumps by 50 px
     nan_frames: tuple = ()  # frame indices whose pixels are NaN (and flagged valid)
     stamp_arrival: bool = False  # stamp the arrival time instead of the capture time
+    right_offset: float = 0.0  # [s] the right camera exposes this much after the left
     frames: dict = field(default_factory=dict)
 
     def frame(self, k, truth):
@@ -65,7 +66,7 @@ class Cameras:
             rng = np.random.default_rng([self.seed, k])
             t_k = k * FRAME
             p_Cl = truth(t_k)[0]
-            p_Cr = RIG.R_CrCl @ p_Cl + RIG.p_CrCl
+            p_Cr = RIG.R_CrCl @ truth(t_k + self.right_offset)[0] + RIG.p_CrCl
             (px_l, ok_l), (px_r, ok_r) = (
                 project_points(RIG.left, p_Cl),
                 project_points(RIG.right, p_Cr),
@@ -79,14 +80,14 @@ class Cameras:
             if k in self.outlier_frames:
                 px_l = px_l + np.array([50.0, 0.0])
             stamp = t_k + self.latency if self.stamp_arrival else t_k
-            vec = measurement.pack(px_l, ok_l, stamp, px_r, ok_r, stamp)
+            vec = measurement.pack(px_l, ok_l, stamp, px_r, ok_r, stamp + self.right_offset)
             if k in self.nan_frames:
                 vec[[0, 1, 4, 5]] = np.nan
             self.frames[k] = vec
         return self.frames[k]
 
     def at(self, t, truth):
-        k = int(np.floor((t - self.latency) / FRAME + 1e-9))
+        k = int(np.floor((t - self.latency - self.right_offset) / FRAME + 1e-9))
         if k < 0:
             return measurement.pack([0, 0], False, -1.0, [0, 0], False, -1.0)
         return self.frame(k, truth)
@@ -332,3 +333,43 @@ def test_runs_in_a_diagram_under_the_simulator():
     assert status[STATUS_INDEX["valid"]] == 1.0
     assert status[STATUS_INDEX["time_since_measurement_s"]] == pytest.approx(0.099)
     assert status[STATUS_INDEX["dropped_count"]] == 0
+
+
+def test_cameras_with_their_own_capture_times():
+    """The right camera exposes 10 ms after the left (both published together): each camera
+    is a separate 2-pixel update at its own capture time, in order, and tracking holds."""
+    r = run(make_estimator(), Cameras(right_offset=0.010, latency=0.0), 2.0)
+    m = converged(r)
+    status = r["status"][-1]
+    assert status[STATUS_INDEX["rejected_count"]] == 0
+    assert status[STATUS_INDEX["accepted_count"]] > 120  # two updates per frame
+    assert rms(r["p_err"][m]) < 0.018  # measured 13.3 mm (9.8 mm when synchronised)
+
+
+def test_unhealthy_covariance_is_detected_and_the_filter_restarts():
+    """A NaN planted in the covariance (the filter's state lives in the Context) is caught on
+    the next tick: counted, outputs stay finite, the next stereo pair re-initialises."""
+    dut = make_estimator()
+    context = dut.CreateDefaultContext()
+    port = dut.GetInputPort("target_stereo_pixels")
+    cams = Cameras()
+
+    def step(t):
+        context.SetTime(t)
+        port.FixValue(context, cams.at(t, circle))
+        context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context))
+
+    for n in range(301):
+        step(n * H)
+    history_group = context.num_discrete_state_groups() - 1
+    values = context.get_discrete_state(history_group).CopyToVector()
+    values[10 * dut.history_slots :] = np.nan  # every slot's covariance (layout: t, x, P)
+    context.SetDiscreteState(history_group, values)
+    for n in range(301, 400):
+        step(n * H)
+        assert np.all(np.isfinite(dut.GetOutputPort("p_Cl").Eval(context)))
+    status = dut.GetOutputPort("estimate_status").Eval(context)
+    assert status[STATUS_INDEX["reinitialisation_count"]] == 1
+    assert status[STATUS_INDEX["valid"]] == 1.0
+    p_true = circle(399 * H)[0]
+    assert np.linalg.norm(dut.GetOutputPort("p_Cl").Eval(context) - p_true) < 0.05
