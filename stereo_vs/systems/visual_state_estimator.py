@@ -111,7 +111,8 @@ class VisualStateEstimator(LeafSystem):
     future or older than the history, and predicted points behind a camera never enter the
     filter; the estimate keeps predicting, ``time_since_measurement_s`` grows and ``valid``
     drops to 0 after ``stale_after_s``. Non-finite encoder inputs fall back to the
-    constant-acceleration prediction for that tick. No output is ever NaN.
+    constant-acceleration prediction for that tick. A Context whose time goes backwards
+    restarts the filter (counted). No output is ever NaN.
     """
 
     def __init__(
@@ -251,7 +252,7 @@ class VisualStateEstimator(LeafSystem):
             self._predict_to(now, meta, history, encoders)
         if encoders is not None:
             meta[_P_B_PREVIOUS], meta[_V_B_PREVIOUS] = encoders[0], encoders[1]
-            meta[_HAVE_ENCODERS] = 1.0
+        meta[_HAVE_ENCODERS] = float(encoders is not None)  # a gap restarts the differences
 
         raw = self._pixels_port.Eval(context)
         capture_times = raw[_CAPTURE_TIME_ENTRIES]
@@ -262,6 +263,9 @@ class VisualStateEstimator(LeafSystem):
     def _predict_to(self, now, meta, history, encoders):
         head = int(meta[_HEAD])
         x, P, dt = history.x[head], history.P[head], now - history.times[head]
+        if dt < 0.0:  # the Context's time went backwards: the history means nothing now
+            self._lose_lock(meta, history)
+            return
         if encoders is not None and meta[_HAVE_ENCODERS] and dt > 0.0:
             p_B, v_B, R_ClB = encoders
             x, P = ekf.predict_with_encoders(

@@ -373,3 +373,23 @@ def test_unhealthy_covariance_is_detected_and_the_filter_restarts():
     assert status[STATUS_INDEX["valid"]] == 1.0
     p_true = circle(399 * H)[0]
     assert np.linalg.norm(dut.GetOutputPort("p_Cl").Eval(context) - p_true) < 0.05
+
+
+def test_pixels_that_triangulate_behind_the_cameras_never_enter():
+    """The right pixel 200 px right of the left one: the rays meet behind the rig. No
+    initialisation, counted as dropped, outputs zero and finite, valid stays 0."""
+    px_l, px_r = np.array([300.0, 240.0]), np.array([500.0, 240.0])
+    assert not triangulate_stereo(RIG, px_l, px_r).ok
+    dut = make_estimator()
+    context = dut.CreateDefaultContext()
+    for n in range(100):
+        context.SetTime(n * H)
+        k = n // 30
+        vec = measurement.pack(px_l, True, k * FRAME, px_r, True, k * FRAME)
+        dut.GetInputPort("target_stereo_pixels").FixValue(context, vec)
+        context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context))
+    status = dut.GetOutputPort("estimate_status").Eval(context)
+    assert status[STATUS_INDEX["valid"]] == 0.0
+    assert status[STATUS_INDEX["dropped_count"]] == 2 * 4  # frames 0..3, two cameras each
+    np.testing.assert_array_equal(dut.GetOutputPort("p_Cl").Eval(context), 0.0)
+    assert status[STATUS_INDEX["time_since_measurement_s"]] == pytest.approx(0.099)
