@@ -47,7 +47,7 @@ from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
 from stereo_vs import measurement
 from stereo_vs.robot import regressor as robot_regressor
 from stereo_vs.robot import tx90
-from stereo_vs.scenario import Scenario
+from stereo_vs.scenario import Scenario, ScenarioError
 from stereo_vs.station import base_pose, intrinsics_from_config, rig_extrinsics
 from stereo_vs.systems.adaptive_controller import AdaptiveRegressorController
 from stereo_vs.systems.end_effector_kinematics import EndEffectorKinematics
@@ -105,8 +105,8 @@ def prior_R_ClB(scenario: Scenario) -> np.ndarray:
 def virtual_camera(scenario: Scenario) -> vc.VirtualCamera:
     """The user-defined virtual composite camera, checked against its workspace box.
 
-    Raises ``vc.UnsafeVirtualCameraError`` when the design meets a singular or zero-depth
-    plane inside the box (Remark 1, METHOD_NOTES 4).
+    Raises ``ScenarioError`` (from ``vc.UnsafeVirtualCameraError``) when the design meets a
+    singular or zero-depth plane inside the box (Remark 1, METHOD_NOTES 4).
     """
     v = scenario.controller.virtual_camera
     R_VCl = RotationMatrix(RollPitchYaw(np.radians(v.R_VCl_rpy_deg))).matrix()
@@ -115,7 +115,10 @@ def virtual_camera(scenario: Scenario) -> vc.VirtualCamera:
         camera = vc.propose_virtual_camera(lo, hi, R_VCl=R_VCl)
     else:
         camera = vc.VirtualCamera(v.lam, v.o11, v.o21, v.o22, v.fb, v.cx, v.cy, R_VCl)
-    vc.require_safe_design(camera, lo, hi)
+    try:
+        vc.require_safe_design(camera, lo, hi)
+    except vc.UnsafeVirtualCameraError as e:
+        raise ScenarioError(f"controller.virtual_camera is unsafe for its workspace: {e}") from e
     return camera
 
 

@@ -38,7 +38,7 @@ from pydrake.systems.primitives import Demultiplexer
 
 from stereo_vs import measurement
 from stereo_vs.robot import tx90
-from stereo_vs.scenario import IntrinsicsConfig, Scenario
+from stereo_vs.scenario import IntrinsicsConfig, Scenario, ScenarioError
 from stereo_vs.systems.actuator import Tx90Actuator
 from stereo_vs.systems.stereo_cameras import PinholeStereoCameras
 from stereo_vs.systems.world_motion import RigMotion, TargetMotion
@@ -207,7 +207,7 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
     # The cameras (30 ms, true intrinsics, seeded noise).
     c = scenario.cameras
     if c.kind != "pinhole":
-        raise NotImplementedError(f"cameras.kind {c.kind!r} is not available yet")
+        raise ScenarioError(f"cameras.kind {c.kind!r} is not available yet (use 'pinhole')")
     cameras = builder.AddNamedSystem(
         "cameras",
         PinholeStereoCameras(

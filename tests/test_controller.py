@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from stereo_vs.controller import estimated_rig, make_controller, prior_R_ClB, virtual_camera
-from stereo_vs.scenario import load_scenario
+from stereo_vs.scenario import ScenarioError, load_scenario
 from stereo_vs.station import base_pose, true_rig
 from stereo_vs.trajectories import look_at_rotation
 from stereo_vs.vision.virtual_camera import UnsafeVirtualCameraError
@@ -57,5 +57,6 @@ def test_an_unsafe_virtual_camera_is_refused_at_construction():
     # lambda inside the workspace: a zero-depth plane crosses the box.
     s = load_scenario(None, ["controller.virtual_camera.auto=false",
                              "controller.virtual_camera.lam=0.3"])
-    with pytest.raises(UnsafeVirtualCameraError):
+    with pytest.raises(ScenarioError, match="unsafe") as info:
         virtual_camera(s)
+    assert isinstance(info.value.__cause__, UnsafeVirtualCameraError)
