@@ -303,8 +303,7 @@ class VisualStateEstimator(LeafSystem):
             t_c = capture_times[camera]
             if t_c == meta[slot]:
                 continue
-            if not math.isfinite(t_c):
-                meta[_DROPPED] += valid[camera]
+            if not math.isfinite(t_c):  # no usable time stamp: ignored (not counted per tick)
                 continue
             meta[slot] = t_c
             if not valid[camera]:
