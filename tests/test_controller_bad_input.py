@@ -1,0 +1,77 @@
+"""Bad pixels into the deployable controller: never a non-finite torque, and a defined mode."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from stereo_vs import measurement
+from stereo_vs.control.modes import Mode
+from stereo_vs.controller import make_controller
+from stereo_vs.scenario import load_scenario
+from stereo_vs.simulation import build_simulation
+
+
+def _recorded_inputs(scenario, t):
+    """Realistic controller inputs: the station's outputs at time t of a real run."""
+    sim = build_simulation(scenario)
+    simulator = Simulator(sim.diagram)
+    simulator.AdvanceTo(t)
+    station = sim.diagram.GetSubsystemByName("station")
+    context = station.GetMyContextFromRoot(simulator.get_context())
+    names = ("tx90.position_measured", "tx90.velocity_measured",
+             "target_stereo_pixels", "end_effector_stereo_pixels")
+    inputs = {n: station.GetOutputPort(n).Eval(context).copy() for n in names}
+    # The inputs are held fixed below: a still arm, or the encoders contradict the pixels.
+    inputs["tx90.velocity_measured"][:] = 0.0
+    return inputs
+
+
+@pytest.fixture(scope="module")
+def setup():
+    scenario = load_scenario("tx90_circle")
+    return scenario, _recorded_inputs(scenario, 0.6)
+
+
+def _corrupt(vector, value):
+    """Pixel values replaced by ``value`` while the valid flags still say 1."""
+    bad = vector.copy()
+    for cam in range(len(measurement.CAMERAS)):
+        base = cam * measurement.PER_CAMERA
+        bad[base + measurement.U] = value
+        bad[base + measurement.VALID] = 1.0
+    return bad
+
+
+@pytest.mark.parametrize("marker", measurement.MARKERS)
+@pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
+def test_non_finite_pixels_never_reach_the_torque(setup, marker, value):
+    scenario, inputs = setup
+    controller = make_controller(scenario).diagram
+    simulator = Simulator(controller)
+    context = simulator.get_mutable_context()
+    context.SetTime(0.6)
+    for name, v in inputs.items():
+        controller.GetInputPort(name).FixValue(context, v)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.75)  # good data first: the estimators initialise
+    port = measurement.port_name(marker)
+    torques = []
+    for k in range(1, 60):
+        # Capture times advance so every frame is "new": the corruption is fed 60 times and
+        # the other marker keeps being measured.
+        t_capture = context.get_time()  # exposed now, read by the next 1 ms ticks
+        for name in (measurement.port_name(m) for m in measurement.MARKERS):
+            frame = _corrupt(inputs[name], value) if name == port else inputs[name].copy()
+            frame[measurement.CAPTURE_TIME] = t_capture
+            frame[measurement.PER_CAMERA + measurement.CAPTURE_TIME] = t_capture
+            controller.GetInputPort(name).FixValue(context, frame)
+        simulator.AdvanceTo(0.75 + k * 0.03)
+        torques.append(controller.GetOutputPort("tx90.torque_commanded").Eval(context).copy())
+    torques = np.array(torques)
+    assert np.all(np.isfinite(torques))
+    status = controller.GetOutputPort("torque_status").Eval(context)
+    assert status[-1] == 0, "the torque stage never saw a non-finite torque"
+    # The bad marker is never measured again, so the supervisor holds (a defined behaviour).
+    mode = Mode(int(controller.GetOutputPort("mode").Eval(context)[0]))
+    expected = Mode.HOLD_TARGET_LOST if marker == "target" else Mode.HOLD_MARKER_LOST
+    assert mode == expected
