@@ -19,7 +19,8 @@ from pydrake.common.yaml import yaml_dump_typed, yaml_load_typed
 SCENARIO_DIR = Path(__file__).resolve().parent.parent / "diagrams"
 
 CAMERA_KINDS = ("pinhole", "rendered")
-TARGET_KINDS = ("static", "circle", "waypoints", "random_path")
+TARGET_KINDS = ("static", "circle", "waypoints", "random_path", "sliders")
+OBSTACLE_SHAPES = ("box", "sphere", "cylinder")
 
 
 class ScenarioError(ValueError):
@@ -61,6 +62,21 @@ class RigPoseConfig:
 
 
 @dataclasses.dataclass
+class RenderedCamerasConfig:
+    """RgbdSensor cameras (RenderEngineVtk) and the OpenCV colour-blob tracker."""
+
+    # HSV thresholds (OpenCV ranges: H 0-179, S and V 0-255) per marker.
+    target_hsv_low: list[int] = field(default_factory=lambda: [40, 80, 40])
+    target_hsv_high: list[int] = field(default_factory=lambda: [85, 255, 255])
+    end_effector_hsv_low: list[int] = field(default_factory=lambda: [0, 120, 60])
+    end_effector_hsv_high: list[int] = field(default_factory=lambda: [10, 255, 255])
+    window_px: int = 80  # search window around the predicted position; 0 = full frame
+    min_area_px: int = 6
+    max_area_px: int = 20000
+    min_fill_ratio: float = 0.4  # blob area / bounding-box area (shape gate)
+
+
+@dataclasses.dataclass
 class CamerasConfig:
     """The TRUE stereo rig and its simulation (what the world does, not what the robot knows)."""
 
@@ -76,6 +92,7 @@ class CamerasConfig:
     baseline_m: float = 0.3
     vergence_deg: float = 0.0  # each camera toed in by this angle (about its y axis)
     rig_poses: list[RigPoseConfig] = field(default_factory=lambda: [RigPoseConfig()])
+    rendered: RenderedCamerasConfig = field(default_factory=RenderedCamerasConfig)
 
 
 @dataclasses.dataclass
@@ -138,6 +155,57 @@ class TableConfig:
     size_xy: list[float] = _vec(1.4, 1.8)
     thickness: float = 0.05
     top_z: float = 0.0
+
+
+@dataclasses.dataclass
+class ObstacleConfig:
+    """A static obstacle in the world (known to the controller, as in the paper's HRI setup).
+
+    ``size``: box [x, y, z] edge lengths; sphere [radius]; cylinder [radius, length] (axis z).
+    """
+
+    name: str = "obstacle"
+    shape: str = "box"  # one of OBSTACLE_SHAPES
+    size: list[float] = _vec(0.1, 0.1, 0.5)
+    position: list[float] = _vec(0.3, -0.8, 0.45)  # [m, world]
+
+
+@dataclasses.dataclass
+class ForceConfig:
+    """One repulsive potential (METHOD_NOTES 12): zero outside ``influence``, continuous at its
+    edge, growing as the distance shrinks, damped inside, bounded by ``max_force``.
+
+    ``influence`` is a distance [m] (or an angle [deg] for the joint-space barriers);
+    ``gain`` [N or N m]; ``alpha`` shapes the exponential growth; ``damping`` [N s/m or
+    N m s/rad] acts only inside the band.
+    """
+
+    enabled: bool = True
+    influence: float = 0.1
+    gain: float = 50.0
+    alpha: float = 20.0
+    damping: float = 20.0
+    max_force: float = 200.0
+
+
+@dataclasses.dataclass
+class ConstraintsConfig:
+    """Section IV environment constraints, evaluated on the controller's own model."""
+
+    enabled: bool = False
+    elbow: ForceConfig = field(default_factory=lambda: ForceConfig(
+        influence=20.0, gain=60.0, alpha=8.0, damping=30.0, max_force=150.0))
+    shoulder: ForceConfig = field(default_factory=lambda: ForceConfig(
+        influence=0.12, gain=100.0, alpha=15.0, damping=40.0, max_force=200.0))
+    manipulability: ForceConfig = field(default_factory=lambda: ForceConfig(
+        enabled=False, influence=0.05, gain=50.0, alpha=10.0, damping=20.0, max_force=100.0))
+    self_collision: ForceConfig = field(default_factory=ForceConfig)
+    obstacles: ForceConfig = field(default_factory=lambda: ForceConfig(
+        influence=0.15, gain=150.0, alpha=15.0, damping=40.0, max_force=300.0))
+    table: ForceConfig = field(default_factory=lambda: ForceConfig(
+        influence=0.12, gain=200.0, alpha=15.0, damping=60.0, max_force=400.0))
+    joint_limits: ForceConfig = field(default_factory=lambda: ForceConfig(
+        influence=10.0, gain=40.0, alpha=8.0, damping=20.0, max_force=100.0))
 
 
 @dataclasses.dataclass
@@ -224,6 +292,7 @@ class ControllerConfig:
     gains: GainsConfig = field(default_factory=GainsConfig)
     estimation: EstimationConfig = field(default_factory=EstimationConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    constraints: ConstraintsConfig = field(default_factory=ConstraintsConfig)
 
 
 @dataclasses.dataclass
@@ -244,6 +313,7 @@ class Scenario:
     log_period_s: float = 0.01
     robot: RobotConfig = field(default_factory=RobotConfig)
     table: TableConfig = field(default_factory=TableConfig)
+    obstacles: list[ObstacleConfig] = field(default_factory=list)
     target: TargetConfig = field(default_factory=TargetConfig)
     cameras: CamerasConfig = field(default_factory=CamerasConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -290,6 +360,21 @@ def validate(s: Scenario) -> Scenario:
         _require(len(s.target.waypoints) >= 1, "target.waypoints needs at least one waypoint")
         wt = [w.time_s for w in s.target.waypoints]
         _require(wt == sorted(wt), "target.waypoints must be sorted by time_s")
+    for k, ob in enumerate(s.obstacles):
+        _require(ob.shape in OBSTACLE_SHAPES,
+                 f"obstacles[{k}].shape must be one of {OBSTACLE_SHAPES}")
+        n = {"box": 3, "sphere": 1, "cylinder": 2}[ob.shape]
+        _require_len(ob.size, n, f"obstacles[{k}].size")
+        _require(all(v > 0 for v in ob.size), f"obstacles[{k}].size must be positive")
+        _require_len(ob.position, 3, f"obstacles[{k}].position")
+    names = [ob.name for ob in s.obstacles]
+    _require(len(set(names)) == len(names), "obstacle names must be unique")
+    for name in ("elbow", "shoulder", "manipulability", "self_collision", "obstacles", "table",
+                 "joint_limits"):
+        f = getattr(s.controller.constraints, name)
+        _require(f.influence > 0 and f.gain >= 0 and f.alpha >= 0 and f.damping >= 0
+                 and f.max_force >= 0,
+                 f"controller.constraints.{name}: influence > 0, other values >= 0")
     for k, occ in enumerate(s.target.occlusions):
         _require(len(occ) == 2 and occ[0] < occ[1], f"target.occlusions[{k}] must be [start, end]")
     c = s.controller
