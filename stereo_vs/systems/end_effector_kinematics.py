@@ -8,9 +8,12 @@ of the controller's own model).
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
+from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import JacobianWrtVariable
-from pydrake.systems.framework import LeafSystem
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 # Size of the configuration step of the directional difference in Jqdot_BP [rad]:
 # step = DIRECTIONAL_STEP_RAD along qdot/|qdot|, i.e. eps = DIRECTIONAL_STEP_RAD / |qdot|.
@@ -46,9 +49,10 @@ class EndEffectorKinematics(LeafSystem):
     Drake's bias acceleration ``Jdot_full v`` of P (``CalcBiasTranslationalAcceleration``),
     which equals ``Jqdot_BP @ v[servoed]`` when only the servoed joints move.
 
-    Stateless, direct feedthrough: each output is a pure function of the inputs. The
-    plant context held by this object is a scratch evaluation buffer (a cache), never
-    state: every callback writes q (and v) into it before reading anything.
+    Stateless, direct feedthrough: each output is a pure function of the inputs; the first
+    four come from one cached evaluation per change of (q, v). The plant context held by
+    this object is a scratch evaluation buffer (a cache), never state: every callback writes
+    q (and v) into it before reading anything.
     """
 
     def __init__(self, plant, frame_E, p_EP, servoed_joint_velocity_indices=(0, 1, 2)):
@@ -74,12 +78,25 @@ class EndEffectorKinematics(LeafSystem):
         self._v = self.DeclareVectorInputPort("v", plant.num_velocities())
         q = {self.input_port_ticket(self._q.get_index())}
         qv = q | {self.input_port_ticket(self._v.get_index())}
-        self.DeclareVectorOutputPort("p_BP", 3, self._calc_p_BP, prerequisites_of_calc=q)
-        self.DeclareVectorOutputPort("v_BP", 3, self._calc_v_BP, prerequisites_of_calc=qv)
-        self.DeclareVectorOutputPort("Jq_BP", 3 * n, self._calc_Jq_BP, prerequisites_of_calc=q)
-        self.DeclareVectorOutputPort(
-            "Jqdot_BP", 3 * n, self._calc_Jqdot_BP, prerequisites_of_calc=qv
+        # p_BP, v_BP, Jq_BP and Jqdot_BP share one scratch-context evaluation per change of
+        # (q, v): one SetPositions, one Jacobian at q and two at q +- eps qdot, instead of
+        # one SetPositions and Jacobian per output (in the controller q and v change every
+        # tick, so separate q-only prerequisites would buy nothing).
+        self._kinematics = self.DeclareCacheEntry(
+            "[p_BP, v_BP, Jq_BP, Jqdot_BP]",
+            ValueProducer(
+                allocate=AbstractValue.Make(np.zeros(6 + 6 * n)).Clone,
+                calc=self._calc_kinematics,
+            ),
+            prerequisites_of_calc=qv,
         )
+        for name, start, size in (
+            ("p_BP", 0, 3), ("v_BP", 3, 3), ("Jq_BP", 6, 3 * n), ("Jqdot_BP", 6 + 3 * n, 3 * n)
+        ):
+            self.DeclareVectorOutputPort(
+                name, size, functools.partial(self._calc_slice, slice(start, start + size)),
+                prerequisites_of_calc={self._kinematics.ticket()},
+            )
         self.DeclareVectorOutputPort(
             "Jqdot_v_BP", 3, self._calc_Jqdot_v_BP, prerequisites_of_calc=qv
         )
@@ -95,35 +112,34 @@ class EndEffectorKinematics(LeafSystem):
             self._plant_context, JacobianWrtVariable.kV, *self._point_P_in_B
         )
 
-    def _calc_p_BP(self, context, output):
-        self._set(context, with_velocities=False)
+    def _calc_kinematics(self, context, value):
+        q, v = self._q.Eval(context), self._v.Eval(context)
+        self._plant.SetPositions(self._plant_context, q)
         p_BP = self._plant.CalcPointsPositions(
             self._plant_context, self._frame_E, self._p_EP, self._frame_B
-        )
-        output.SetFromVector(p_BP.reshape(3))
+        ).reshape(3)
+        J_full = self._J_full()
+        v_BP = J_full @ v
+        Jq_BP = J_full[:, self._servoed]
+        Jqdot_BP = self._directional_rate(q, v)  # moves the scratch q: last
+        value.set_value(np.concatenate([p_BP, v_BP, Jq_BP.reshape(-1), Jqdot_BP.reshape(-1)]))
 
-    def _calc_v_BP(self, context, output):
-        self._set(context, with_velocities=False)
-        output.SetFromVector(self._J_full() @ self._v.Eval(context))
-
-    def _calc_Jq_BP(self, context, output):
-        self._set(context, with_velocities=False)
-        output.SetFromVector(self._J_full()[:, self._servoed].reshape(-1))
-
-    def _calc_Jqdot_BP(self, context, output):
-        q = self._q.Eval(context)
-        self._set(context, with_velocities=False)
-        qdot = self._plant.MapVelocityToQDot(self._plant_context, self._v.Eval(context))
+    def _directional_rate(self, q, v) -> np.ndarray:
+        """d/dt Jq_BP by the central directional difference (class docstring); the scratch
+        context must hold q on entry and holds a perturbed q on return."""
+        qdot = self._plant.MapVelocityToQDot(self._plant_context, v)
         speed = float(np.linalg.norm(qdot))
         if speed == 0.0:
-            output.SetFromVector(np.zeros(3 * self._servoed.size))
-            return
+            return np.zeros((3, self._servoed.size))
         eps = DIRECTIONAL_STEP_RAD / speed
         self._plant.SetPositions(self._plant_context, q + eps * qdot)
         J_plus = self._J_full()[:, self._servoed]
         self._plant.SetPositions(self._plant_context, q - eps * qdot)
         J_minus = self._J_full()[:, self._servoed]
-        output.SetFromVector(((J_plus - J_minus) / (2.0 * eps)).reshape(-1))
+        return (J_plus - J_minus) / (2.0 * eps)
+
+    def _calc_slice(self, entries, context, output):
+        output.SetFromVector(self._kinematics.Eval(context)[entries])
 
     def _calc_Jqdot_v_BP(self, context, output):
         self._set(context, with_velocities=True)

@@ -8,8 +8,11 @@ Jacobian of the end-effector point E in the base B for the servoed joints);
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
-from pydrake.systems.framework import LeafSystem
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from stereo_vs.vision import virtual_camera as vc
 
@@ -40,7 +43,8 @@ class VisualJacobian(LeafSystem):
 
     ``R_ClB`` is a piecewise-constant estimate, so its rate is taken as zero in ``Jdot_s``;
     at the instant the estimator updates it, ``J_s`` jumps and ``Jdot_s`` does not see it.
-    Stateless, direct feedthrough; each output declares only the inputs it reads.
+    Stateless, direct feedthrough: the three outputs come from one cached evaluation per
+    change of the inputs; ``R_ClB`` is checked to be a rotation once per change (ValueError).
     """
 
     def __init__(self, camera: vc.VirtualCamera, n_joints: int = 3):
@@ -54,44 +58,42 @@ class VisualJacobian(LeafSystem):
         self._R_ClB = self.DeclareVectorInputPort("R_ClB", 9)
         self._Jq = self.DeclareVectorInputPort("Jq_BE", 3 * self._n)
         self._Jqdot = self.DeclareVectorInputPort("Jqdot_BE", 3 * self._n)
-        x, xdot, r, jq, jqdot = (
-            self.input_port_ticket(port.get_index())
-            for port in (self._X_V, self._Xdot_V, self._R_ClB, self._Jq, self._Jqdot)
+        r = {self.input_port_ticket(self._R_ClB.get_index())}
+        # R_VB = R_VCl R_ClB, checked to be a rotation once per change of the R_ClB input
+        # (a 30 ms estimate), not on every 1 ms evaluation of the Jacobians.
+        self._R_VB = self.DeclareCacheEntry(
+            "R_VB", ValueProducer(allocate=AbstractValue.Make(np.eye(3)).Clone,
+                                  calc=self._calc_R_VB),
+            prerequisites_of_calc=r,
         )
-        self.DeclareVectorOutputPort("J_img", 9, self._calc_J_img, prerequisites_of_calc={x, r})
-        self.DeclareVectorOutputPort(
-            "J_s", 3 * self._n, self._calc_J_s, prerequisites_of_calc={x, r, jq}
+        # The three outputs share J_alpha and R_VB: one evaluation per change of the inputs
+        # (X_V, Xdot_V, Jq and Jqdot all change every tick in the controller).
+        size = 3 * self._n
+        self._jacobians = self.DeclareCacheEntry(
+            "[J_img, J_s, Jdot_s]",
+            ValueProducer(allocate=AbstractValue.Make(np.zeros(9 + 2 * size)).Clone,
+                          calc=self._calc_jacobians),
+            prerequisites_of_calc={self.all_input_ports_ticket(), self._R_VB.ticket()},
         )
-        self.DeclareVectorOutputPort(
-            "Jdot_s", 3 * self._n, self._calc_Jdot_s, prerequisites_of_calc={x, xdot, r, jq, jqdot}
-        )
+        for name, start, length in (("J_img", 0, 9), ("J_s", 9, size), ("Jdot_s", 9 + size, size)):
+            self.DeclareVectorOutputPort(
+                name, length, functools.partial(self._calc_slice, slice(start, start + length)),
+                prerequisites_of_calc={self._jacobians.ticket()},
+            )
 
-    def _R_ClB_value(self, context) -> np.ndarray:
-        return self._R_ClB.Eval(context).reshape(3, 3)
+    def _calc_R_VB(self, context, value):
+        value.set_value(vc.rotation_VB(self._camera, self._R_ClB.Eval(context).reshape(3, 3)))
 
-    def _J(self, port, context) -> np.ndarray:
-        return port.Eval(context).reshape(3, self._n)
-
-    def _calc_J_img(self, context, output):
-        J_img = vc.J_img(self._camera, self._X_V.Eval(context), self._R_ClB_value(context))
-        output.SetFromVector(J_img.reshape(9))  # eq. 12
-
-    def _calc_J_s(self, context, output):
-        J_s = vc.J_s(
-            self._camera,
-            self._X_V.Eval(context),
-            self._R_ClB_value(context),
-            self._J(self._Jq, context),
-        )
-        output.SetFromVector(J_s.reshape(3 * self._n))  # eq. 13
-
-    def _calc_Jdot_s(self, context, output):
-        Jdot_s = vc.visual_jacobian_rate(
+    def _calc_jacobians(self, context, value):
+        J_img, J_s, Jdot_s = vc.visual_jacobians(
             self._camera,
             self._X_V.Eval(context),
             self._Xdot_V.Eval(context),
-            self._R_ClB_value(context),
-            self._J(self._Jq, context),
-            self._J(self._Jqdot, context),
-        )
-        output.SetFromVector(Jdot_s.reshape(3 * self._n))
+            self._R_VB.Eval(context),
+            self._Jq.Eval(context).reshape(3, self._n),
+            self._Jqdot.Eval(context).reshape(3, self._n),
+        )  # eqs. 12, 13 and d/dt eq. 13
+        value.set_value(np.concatenate([J_img.reshape(9), J_s.reshape(-1), Jdot_s.reshape(-1)]))
+
+    def _calc_slice(self, entries, context, output):
+        output.SetFromVector(self._jacobians.Eval(context)[entries])

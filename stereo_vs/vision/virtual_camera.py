@@ -151,10 +151,15 @@ def J_alpha(camera: VirtualCamera, X_V) -> np.ndarray:
     return camera.fb * J_v(camera, X_V)
 
 
+def rotation_VB(camera: VirtualCamera, R_ClB) -> np.ndarray:
+    """``R_VB = R_VCl R_ClB``: base-frame coordinates -> V (eqs. 2 and 12); ``R_ClB`` is
+    checked to be a rotation (ValueError otherwise)."""
+    return camera.R_VCl @ require_rotation(R_ClB, "R_ClB")
+
+
 def J_img(camera: VirtualCamera, X_V, R_ClB) -> np.ndarray:
     """Eq. (12): ``J_img = J_alpha R_VCl R_ClB`` [px/m], maps base-frame velocity to X_s'."""
-    R_ClB = require_rotation(R_ClB, "R_ClB")
-    return J_alpha(camera, X_V) @ (camera.R_VCl @ R_ClB)
+    return J_alpha(camera, X_V) @ rotation_VB(camera, R_ClB)  # eq. 12
 
 
 def J_s(camera: VirtualCamera, X_V, R_ClB, J_q) -> np.ndarray:
@@ -199,11 +204,21 @@ def visual_jacobian_rate(camera: VirtualCamera, X_V, Xdot_V, R_ClB, J_q, Jdot_q)
 
     ``Jdot_q`` is ``d/dt J(q)`` [m/(rad s)] along the motion (METHOD_NOTES item 8).
     """
-    J_q = np.asarray(J_q, dtype=float)
-    R_VB = camera.R_VCl @ require_rotation(R_ClB, "R_ClB")
-    return camera.fb * (J_v_dot(camera, X_V, Xdot_V) @ R_VB @ J_q) + J_s(
-        camera, X_V, R_ClB, Jdot_q
-    )
+    J_q, Jdot_q = np.asarray(J_q, dtype=float), np.asarray(Jdot_q, dtype=float)
+    return visual_jacobians(camera, X_V, Xdot_V, rotation_VB(camera, R_ClB), J_q, Jdot_q)[2]
+
+
+def visual_jacobians(camera: VirtualCamera, X_V, Xdot_V, R_VB, J_q, Jdot_q):
+    """``(J_img, J_s, d/dt J_s)`` of eqs. (12), (13) and :func:`visual_jacobian_rate` at one
+    point, sharing J_alpha and ``R_VB = rotation_VB(camera, R_ClB)``.
+
+    For a caller that evaluates all three every tick: ``R_VB`` is not re-checked here (build
+    it with :func:`rotation_VB`), ``J_q`` and ``Jdot_q`` must be 3 x n float arrays.
+    """
+    J_img_value = J_alpha(camera, X_V) @ R_VB  # eq. 12
+    J_s_value = J_img_value @ J_q  # eq. 13
+    Jdot_s = camera.fb * (J_v_dot(camera, X_V, Xdot_V) @ R_VB @ J_q) + J_img_value @ Jdot_q
+    return J_img_value, J_s_value, Jdot_s  # d/dt eq. 13, R_ClB held constant
 
 
 def singular_plane(camera: VirtualCamera, X_V):

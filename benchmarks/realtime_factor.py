@@ -1,0 +1,166 @@
+"""Real-time factor of the whole ``tx90_circle`` simulation, and where a 1 ms tick goes.
+
+Runs the bundled ``tx90_circle`` scenario (pinhole cameras) for ``--seconds`` of simulated
+time twice:
+
+- ``plain``: nothing wrapped; the real-time factor is ``sim_time / wall_time`` (and the same
+  with process CPU time, less sensitive to the other work on this machine).
+- ``timed``: every LeafSystem callback of ``stereo_vs`` (methods named ``_calc*``,
+  ``_update*``, ``_initialize``, ``_capture*``, ``_publish``, ``_advance*``) is wrapped with
+  ``camera_chain.ExclusiveTimer`` (exclusive time: nested upstream callbacks reached through
+  ``Eval`` are subtracted), reported per system name as microseconds per 1 ms tick and
+  calls per tick. Whatever is not in a Python callback (plant, SceneGraph, Drake's
+  framework) is ``other_us_per_tick``.
+
+Target (ISSUE): real-time factor >= 2.0 on this 2-core machine. Provisional: 2 shared
+cores, other helpers run simulations at the same time. Usage::
+
+    python3 benchmarks/realtime_factor.py [--seconds 3] [--scenario tx90_circle]
+
+writes ``benchmarks/results/realtime_factor.json``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import inspect
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from camera_chain import ExclusiveTimer  # noqa: E402  (benchmarks/ is not a package)
+
+from stereo_vs import station as station_module  # noqa: E402
+from stereo_vs import systems  # noqa: E402
+from stereo_vs.scenario import load_scenario  # noqa: E402
+from stereo_vs.simulation import run_scenario  # noqa: E402
+
+RESULT = Path(__file__).resolve().parent / "results" / "realtime_factor.json"
+TARGET_RTF = 2.0
+CALLBACK_PREFIXES = ("_calc", "_update", "_initialize", "_capture", "_publish", "_advance")
+
+
+def leaf_system_classes():
+    """Every LeafSystem class defined in ``stereo_vs.systems.*`` and ``stereo_vs.station``."""
+    import importlib
+    import pkgutil
+
+    modules = [station_module] + [
+        importlib.import_module(f"{systems.__name__}.{info.name}")
+        for info in pkgutil.iter_modules(systems.__path__)
+    ]
+    for module in modules:
+        for _, cls in inspect.getmembers(module, inspect.isclass):
+            if issubclass(cls, LeafSystem) and cls.__module__ == module.__name__:
+                yield cls
+
+
+class PerSystemTimer(ExclusiveTimer):
+    """ExclusiveTimer keyed by the system's name (``self.get_name()``), not the method."""
+
+    def wrap(self, name, function):
+        def timed(system, *args, **kwargs):
+            self._children_ns.append(0)
+            start = time.perf_counter_ns()
+            try:
+                return function(system, *args, **kwargs)
+            finally:
+                total = time.perf_counter_ns() - start
+                children = self._children_ns.pop()
+                self.samples[system.get_name()].append(total - children)
+                if self._children_ns:
+                    self._children_ns[-1] += total
+        return timed
+
+
+def install(timer):
+    originals = []
+    for cls in leaf_system_classes():
+        for name, member in list(vars(cls).items()):
+            if name.startswith(CALLBACK_PREFIXES) and inspect.isfunction(member):
+                originals.append((cls, name, member))
+                setattr(cls, name, timer.wrap(name, member))
+    return originals
+
+
+def restore(originals):
+    for cls, name, original in originals:
+        setattr(cls, name, original)
+
+
+def run(scenario_name: str, seconds: float):
+    scenario = load_scenario(scenario_name, [f"duration_s={seconds}"])
+    cpu = time.process_time()
+    result = run_scenario(scenario, chunk_s=seconds)
+    cpu = time.process_time() - cpu
+    return result, cpu
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--scenario", default="tx90_circle")
+    args = parser.parse_args()
+
+    result, cpu = run(args.scenario, args.seconds)
+    ticks = result.sim_time_s / 1e-3
+    plain = {
+        "sim_time_s": result.sim_time_s,
+        "wall_time_s": result.wall_time_s,
+        "realtime_factor": result.sim_time_s / result.wall_time_s,
+        "realtime_factor_cpu": result.sim_time_s / cpu,
+        "wall_us_per_tick": 1e6 * result.wall_time_s / ticks,
+    }
+    print(f"plain: RTF {plain['realtime_factor']:.2f} (CPU {plain['realtime_factor_cpu']:.2f}),"
+          f" {plain['wall_us_per_tick']:.0f} us per 1 ms tick")
+
+    timer = PerSystemTimer()
+    originals = install(timer)
+    try:
+        timed_result, _ = run(args.scenario, args.seconds)
+    finally:
+        restore(originals)
+    per_system = {}
+    for name, samples in sorted(timer.samples.items(), key=lambda kv: -sum(kv[1])):
+        ns = np.asarray(samples, float)
+        per_system[name] = {
+            "us_per_tick": float(ns.sum() / 1e3 / ticks),
+            "calls_per_tick": float(ns.size / ticks),
+            "median_us_per_call": float(np.median(ns) / 1e3),
+        }
+    callbacks_us = sum(v["us_per_tick"] for v in per_system.values())
+    timed_us = 1e6 * timed_result.wall_time_s / ticks
+    for name, v in per_system.items():
+        print(f"  {name:32s} {v['us_per_tick']:7.1f} us/tick  {v['calls_per_tick']:5.2f} calls")
+    print(f"  callbacks {callbacks_us:.0f} us/tick, rest {timed_us - callbacks_us:.0f} us/tick")
+
+    report = {
+        "benchmark": "realtime_factor",
+        "provisional": "2 shared cores; other work runs at the same time",
+        "python": platform.python_version(),
+        "machine": platform.machine(),
+        "scenario": args.scenario,
+        "simulated_seconds": args.seconds,
+        "target_realtime_factor": TARGET_RTF,
+        "plain": plain,
+        "timed": {
+            "wall_us_per_tick": timed_us,
+            "callbacks_us_per_tick": callbacks_us,
+            "other_us_per_tick": timed_us - callbacks_us,
+            "callbacks_per_tick": sum(v["calls_per_tick"] for v in per_system.values()),
+            "per_system": per_system,
+        },
+    }
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {RESULT}")
+
+
+if __name__ == "__main__":
+    main()
