@@ -33,12 +33,15 @@ class Mode(enum.IntEnum):
     HOLD_FAULT = 4
 
 
+_MODE_BY_VALUE = {int(m): m for m in Mode}
+
+
 def mode_from_value(value) -> Mode:
     """Reads a mode from a port value; anything that is not a known mode is HOLD_FAULT."""
     x = float(np.asarray(value, dtype=float).reshape(-1)[0])
-    if not math.isfinite(x) or x != round(x) or int(x) not in Mode._value2member_map_:
+    if not math.isfinite(x) or x != round(x):
         return Mode.HOLD_FAULT
-    return Mode(int(x))
+    return _MODE_BY_VALUE.get(int(x), Mode.HOLD_FAULT)
 
 
 def estimate_lost(status, lost_after_s) -> bool:

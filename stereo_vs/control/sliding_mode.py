@@ -50,6 +50,20 @@ def apply_gain(K, x) -> np.ndarray:
     return K @ x
 
 
+def diagonal_as_vector(K) -> np.ndarray:
+    """A gain for :func:`apply_gain`, with a diagonal matrix replaced by its diagonal.
+
+    ``apply_gain`` gives the same numbers either way (the off-diagonal zeros add exact
+    zeros for finite x); the 1-D form is an element-wise product instead of a matrix
+    product, for callers that apply the gain every tick. Anything else is returned as a
+    float array unchanged.
+    """
+    K = np.asarray(K, dtype=float)
+    if K.ndim == 2 and K.shape[0] == K.shape[1] and not np.any(K - np.diag(np.diag(K))):
+        return np.diag(K).copy()
+    return K
+
+
 def visual_error(X_s, X_s_desired) -> np.ndarray:
     """Delta X_s = X_s - X_s_d [px] (paper, below eq. 21)."""
     return np.asarray(X_s, dtype=float) - np.asarray(X_s_desired, dtype=float)

@@ -13,6 +13,7 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from stereo_vs.control import adaptive
 from stereo_vs.control.modes import Mode, mode_from_value
+from stereo_vs.control.sliding_mode import diagonal_as_vector
 
 Regressor = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], np.ndarray]
 
@@ -81,8 +82,10 @@ class AdaptiveRegressorController(LeafSystem):
         self._regressor = regressor
         theta_initial = np.asarray(theta_initial, dtype=float).reshape(-1)
         self._m = theta_initial.size
-        self._Kd, self._Gamma = np.asarray(Kd, float), np.asarray(Gamma, float)
-        self._hold_damping = np.asarray(hold_damping, float)
+        # Diagonal gains as vectors: the same K x, element-wise (an m x m Gamma would be an
+        # m x m product every tick).
+        self._Kd, self._Gamma = diagonal_as_vector(Kd), diagonal_as_vector(Gamma)
+        self._hold_damping = diagonal_as_vector(hold_damping)
         self._period_s = float(period_s)
         self._adapt = bool(adapt)
 
@@ -134,7 +137,7 @@ class AdaptiveRegressorController(LeafSystem):
                 Y_r = np.asarray(self._regressor(u["q"], zero, zero, zero), dtype=float)
                 tau = adaptive.hold_torque(Y_r, theta_hat, u["qdot"], self._hold_damping)
         ok = bool(
-            np.all(np.isfinite(Y_r)) and np.all(np.isfinite(tau)) and np.all(np.isfinite(theta_dot))
+            np.isfinite(Y_r).all() and np.isfinite(tau).all() and np.isfinite(theta_dot).all()
         )
         if not ok:
             tau = context.get_discrete_state(self._tau_index).get_value().copy()

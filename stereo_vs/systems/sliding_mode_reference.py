@@ -83,7 +83,8 @@ class SlidingModeReference(LeafSystem):
 
     def __init__(self, Kp, K1, K2, kappa, mu, period_s=1e-3, cond_limit=sm.DEFAULT_COND_LIMIT):
         super().__init__()
-        self._Kp, self._K1, self._K2 = (np.asarray(k, dtype=float) for k in (Kp, K1, K2))
+        # Diagonal gains as vectors: the same K x, element-wise (sm.diagonal_as_vector).
+        self._Kp, self._K1, self._K2 = (sm.diagonal_as_vector(k) for k in (Kp, K1, K2))
         self._kappa, self._mu = np.asarray(kappa, float), np.asarray(mu, float)
         self._period_s = float(period_s)
         self._cond_limit = float(cond_limit)

@@ -70,7 +70,7 @@ class TorqueOutput(LeafSystem):
         previous = context.get_discrete_state(self._tau_index).get_value()
         status = context.get_discrete_state(self._status_index).get_value().copy()
         bad = ~np.isfinite(tau)
-        if np.any(bad):
+        if bad.any():
             tau = np.where(bad, previous, tau)
             status[_NONFINITE] += 1.0
         tau, saturated = saturate(tau, self._limit)

@@ -7,6 +7,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
 from stereo_vs.control.adaptive import wrist_pid_torque
+from stereo_vs.control.sliding_mode import diagonal_as_vector
 
 
 class WristHold(LeafSystem):
@@ -41,7 +42,7 @@ class WristHold(LeafSystem):
                  integral_limit=0.5):
         super().__init__()
         self._q_hold = np.asarray(q_hold, dtype=float).reshape(3)
-        self._Kp, self._Ki, self._Kd = (np.asarray(k, dtype=float) for k in (Kp, Ki, Kd))
+        self._Kp, self._Ki, self._Kd = (diagonal_as_vector(k) for k in (Kp, Ki, Kd))
         self._period_s = float(period_s)
         self._joints = np.asarray(joint_indices, dtype=int).reshape(3)
         self._integral_limit = np.broadcast_to(np.asarray(integral_limit, float), (3,)).copy()
@@ -72,7 +73,7 @@ class WristHold(LeafSystem):
         q = self._q.Eval(context)[self._joints]
         qdot = self._qdot.Eval(context)[self._joints]
         integral = context.get_discrete_state(self._integral_index).get_value()
-        ok = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(qdot)))
+        ok = bool(np.isfinite(q).all() and np.isfinite(qdot).all())
         if ok:
             error = self._q_hold - q
             tau = wrist_pid_torque(error, qdot, integral, self._Kp, self._Ki, self._Kd)
