@@ -92,7 +92,7 @@ def fault_update(torque_status, nonfinite_reference, fault_until, now, fault_hol
     """
     status = np.asarray(torque_status, dtype=float)
     count = float(status[-1])
-    if not np.all(np.isfinite(status)) or count > nonfinite_reference:
+    if not np.isfinite(status).all() or count > nonfinite_reference:
         fault_until = now + fault_hold_s
         if math.isfinite(count):
             nonfinite_reference = count

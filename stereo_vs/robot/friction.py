@@ -49,7 +49,7 @@ def coulomb_friction_torque(v, fc_positive, fc_negative, v_smooth: float = 0.02)
         raise ValueError(f"v_smooth must be > 0, got {v_smooth}")
     fc_positive = np.asarray(fc_positive, dtype=float)
     fc_negative = np.asarray(fc_negative, dtype=float)
-    if np.any(fc_positive < 0.0) or np.any(fc_negative < 0.0):
+    if (fc_positive < 0.0).any() or (fc_negative < 0.0).any():
         raise ValueError("Coulomb magnitudes must be >= 0 (the sign comes from v)")
     s = np.tanh(np.asarray(v, dtype=float) / v_smooth)
     return s * (fc_negative + (fc_positive - fc_negative) * 0.5 * (1.0 + s))

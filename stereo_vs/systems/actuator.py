@@ -78,7 +78,7 @@ class Tx90Actuator(LeafSystem):
         tau = self._applied(context)
         if self._coulomb:
             v = self._velocity.Eval(context)
-            if not np.all(np.isfinite(v)):
+            if not np.isfinite(v).all():
                 raise RuntimeError(f"Tx90Actuator: non-finite joint velocity {v}")
             tau = tau - coulomb_friction_torque(
                 v, COULOMB_POSITIVE, COULOMB_NEGATIVE, self._v_smooth
