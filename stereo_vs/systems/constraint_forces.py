@@ -71,10 +71,11 @@ class ConstraintForces(LeafSystem):
     [m] (each the smallest signed distance over its pairs, capped at the query range, i.e.
     the largest of the three influences: the cap means "at least this"), elbow margin
     ``|q3 + phi|`` [deg], shoulder ``r`` [m], manipulability ``w`` [m^3], then per force in
-    ``FORCE_NAMES`` its magnitude (distance forces: sum of |F| over pairs [N]; shoulder and
-    manipulability |F| [N]; elbow and joint limits sum |tau| [N m]) and its active count
-    (pairs or joints inside the band), then ``ok`` (1, or 0 when this evaluation was
-    refused) and ``bad_evaluations`` (count of refused periodic ticks, a state).
+    ``FORCE_NAMES`` its magnitude (distance forces: sum of |F| over pairs after the shared
+    bound [N]; shoulder and manipulability |F| [N]; elbow and joint limits sum |tau| [N m])
+    and its active count (pairs or joints inside the band), then ``ok`` (1, or 0 when this
+    evaluation was refused) and ``bad_evaluations`` (count of refused periodic ticks, a
+    state).
 
     The forces (all from :func:`~stereo_vs.constraints.potentials.repulsive_magnitude`: zero
     outside the influence, continuous at its edge, approach-damped inside, bounded):
@@ -83,7 +84,9 @@ class ConstraintForces(LeafSystem):
       ``ComputeSignedDistancePairwiseClosestPoints(max_distance = query range)`` whose
       distance ``d`` is inside its category's influence contributes (per pair, not only the
       closest: the sum stays continuous in q when the closest pair changes; a min-pair rule
-      would make the direction jump). For an arm link against the environment, the force
+      would make the direction jump); the pairs of one category share its bound, their
+      torques scaled by ``min(1, max_force / sum |F|)``. For an arm link against the
+      environment, the force
       ``F = f(d, d_rate) n`` acts at the arm's witness point C along the separating
       direction ``n`` (away from the obstacle), ``tau = J_C^T F`` with ``J_C`` the
       translational Jacobian of C in B and ``d_rate = n . J_C v``. For a self pair (A, B)
@@ -231,6 +234,7 @@ class ConstraintForces(LeafSystem):
         scene.set_state(q, v)
         tau = np.zeros(6)
         minimum = dict.fromkeys(_DISTANCE_FORCES, self._query_range)
+        per_force, total = {}, {}  # per distance force: sum of J^T F, sum of |F|
         pairs = scene.query_object().ComputeSignedDistancePairwiseClosestPoints(
             self._query_range)
         for pair in pairs:
@@ -251,10 +255,19 @@ class ConstraintForces(LeafSystem):
             J = self._jacobian(body_a, X_AG @ p_Ca)
             if name == "self_collision":
                 J = J - self._jacobian(body_b, X_BG @ p_Cb)
-            f = float(repulsive_magnitude(d, float(n @ (J @ v)), p))
-            tau = self._add(status, name, f, J.T @ (f * n), tau)
+            f = repulsive_magnitude(d, float(n @ (J @ v)), p)
+            if f > 0.0:
+                per_force[name] = per_force.get(name, 0.0) + J.T @ (f * n)
+                total[name] = total.get(name, 0.0) + f
+                status[STATUS[f"{name}_active"]] += 1.0
         for name in _DISTANCE_FORCES:
             status[STATUS[f"min_{_MIN_NAME[name]}"]] = minimum[name]
+            if name in total:
+                # Several pairs of one category share its bound: scale (continuously) so that
+                # the sum of their magnitudes stays <= max_force.
+                scale = min(1.0, self._potential[name].max_force / total[name])
+                status[STATUS[f"{name}_magnitude"]] = scale * total[name]
+                tau = tau + scale * per_force[name]
 
         g = self._geometry
         status[STATUS["elbow_margin_deg"]] = np.degrees(singularity.elbow_margin(q[2], g))
