@@ -32,6 +32,9 @@ import numpy as np
 PIXEL_CENTRE_PX = 0.5  # [px] OpenCV pixel index -> project_points / Drake coordinate
 HUE_MAX = 179  # OpenCV's 8-bit hue range is [0, 179]
 CHANNEL_ORDERS = ("RGB", "RGBA", "BGR")
+# An edge pixel blends the marker with its background, which pulls its hue towards the
+# background's; edge pixels within this hue margin of the range [OpenCV hue units] count.
+EDGE_HUE_MARGIN = 8
 _TO_HSV = {"RGB": cv2.COLOR_RGB2HSV, "BGR": cv2.COLOR_BGR2HSV}
 
 
@@ -133,11 +136,12 @@ def colour_mask(hsv: np.ndarray, colour: HsvRange) -> np.ndarray:
     return cv2.inRange(hsv, colour.low, top) | cv2.inRange(hsv, bottom, colour.high)
 
 
-def _hue_in_range(hue: np.ndarray, colour: HsvRange) -> np.ndarray:
-    low, high = colour.low[0], colour.high[0]
-    if colour.wraps:
-        return (hue >= low) | (hue <= high)
-    return (hue >= low) & (hue <= high)
+def _hue_near_range(hue: np.ndarray, colour: HsvRange, margin: int) -> np.ndarray:
+    """Pixels whose hue is within ``margin`` of the (circular) hue range."""
+    period = HUE_MAX + 1
+    low, high = int(colour.low[0]), int(colour.high[0])
+    width = (high - low) % period  # the range's length, wrapping or not
+    return (hue.astype(np.int16) - (low - margin)) % period <= width + 2 * margin
 
 
 _KERNEL_3X3 = np.ones((3, 3), np.uint8)
@@ -158,7 +162,7 @@ def coverage_weighted_centroid(hsv: np.ndarray, blob: np.ndarray, colour: HsvRan
     interior = cv2.erode(blob_u8, _KERNEL_3X3, borderType=cv2.BORDER_CONSTANT,
                          borderValue=0).astype(bool)
     zone = cv2.dilate(blob_u8, _KERNEL_3X3).astype(bool) & ~interior
-    zone &= blob | _hue_in_range(hsv[:, :, 0], colour)
+    zone &= blob | _hue_near_range(hsv[:, :, 0], colour, EDGE_HUE_MARGIN)
     chroma = hsv[:, :, 1].astype(float) * hsv[:, :, 2] * (1.0 / 255.0)
     reference = np.median(chroma[interior]) if interior.any() else np.max(chroma[blob])
     weights = interior.astype(float)

@@ -111,6 +111,21 @@ def test_coloured_neighbour_biases_a_little():
     assert max(errors) < 0.15, errors  # measured max 0.07 px
 
 
+def test_edges_blended_towards_the_background_hue_still_weigh():
+    """Red on light blue (the renderer's sky): the blended edge pixels' hues run 170-179,
+    outside the red range [0, 10], yet within EDGE_HUE_MARGIN: they keep their coverage."""
+    rng = np.random.default_rng(13)
+    sky = np.empty((H, W, 3), np.uint8)
+    sky[:] = (204, 229, 255)
+    errors = []
+    for _ in range(8):
+        u, v = rng.uniform(30, W - 30), rng.uniform(30, H - 30)
+        d = detect_blob(draw_discs(sky, [(u, v, 4.0, RED)]), *RED_HSV, **GATES)
+        assert d.valid
+        errors.append(np.linalg.norm(d.pixel - true_centre(u, v)))
+    assert max(errors) < 0.03, errors
+
+
 def test_window_and_full_frame_agree_and_the_window_is_used():
     rng = np.random.default_rng(3)
     for _ in range(10):
