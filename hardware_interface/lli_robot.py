@@ -9,6 +9,10 @@ Safety behaviour (each case tested):
 - watchdog: when the newest valid status is older than ``watchdog_cycles`` cycles (or none
   has arrived yet), ``available = 0`` and the command's mode is HOLD with zero torques, until
   a fresh status returns;
+- the robot's flags: a status without ``POWER_ON``, or with ``BRAKES_ENGAGED`` or
+  ``STOPPED`` (powering on, a robot-side fault, the end of the session) also makes
+  ``available = 0`` and the command HOLD (the HOLD stream is what powers the robot on
+  again, ``PROTOCOL.md`` section 5);
 - a non-finite entry in ``tx90.torque_commanded`` -> HOLD with zero torques, counted;
 - an entry beyond ``torque_limit`` -> saturated to the limit, counted (the robot would clip
   it too; no command beyond the limits ever leaves the host);
@@ -47,7 +51,7 @@ from hardware_interface.endpoints import (
 
 # Layout of the ``robot_status`` output (one float each; counters are exact integers).
 ROBOT_STATUS_FIELDS = (
-    "available",  # 1 when the newest valid status is at most watchdog_cycles old
+    "available",  # 1: newest valid status at most watchdog_cycles old, and robot_ready
     "age_cycles",  # cycles since the newest valid status was accepted
     "flags",  # protocol.StatusFlag bits of the newest valid status
     "robot_time",  # the robot's clock in that status [s]
@@ -67,6 +71,13 @@ ROBOT_STATUS = {name: i for i, name in enumerate(ROBOT_STATUS_FIELDS)}
 def robot_status_dict(vector) -> dict[str, float]:
     """The ``robot_status`` port value as ``{field: value}``."""
     return fields_as_dict(ROBOT_STATUS_FIELDS, vector)
+
+
+def robot_ready(flags: int) -> bool:
+    """True when a status's flags allow torque: POWER_ON, no BRAKES_ENGAGED, not STOPPED."""
+    flags = protocol.StatusFlag(flags)
+    blocking = protocol.StatusFlag.BRAKES_ENGAGED | protocol.StatusFlag.STOPPED
+    return bool(flags & protocol.StatusFlag.POWER_ON) and not flags & blocking
 
 
 def choose_command(torque_input, available: bool, torque_limit):
@@ -187,9 +198,10 @@ class LliRobot(EndpointOwner, LeafSystem):
             status[S["status_cycle"]] = sequence
             status[S["statuses_accepted"]] += screening.accepted
 
-        # 2. Watchdog.
+        # 2. Watchdog, and the robot's own word: powered, brakes released, not stopped.
         age = sequence - int(status[S["status_cycle"]])
-        available = status[S["statuses_accepted"]] > 0 and age <= self._watchdog_cycles
+        available = (status[S["statuses_accepted"]] > 0 and age <= self._watchdog_cycles
+                     and robot_ready(int(status[S["flags"]])))
         status[S["age_cycles"]] = age
         status[S["available"]] = float(available)
 

@@ -7,8 +7,14 @@ the simulated camera systems output it. Foreign, corrupt, duplicate and reordere
 rejected and counted on ``tracker_status``. Until the first frame both markers read
 invalid (all zeros).
 
-Capture times are passed through unchanged: the tracker must stamp them in the clock of
-the Simulator driving the controller (seconds since the session start).
+Capture times (``PROTOCOL.md`` section 3): with ``capture_clock="monotonic"`` (what
+``deploy`` uses) the tracker stamps them on the host's shared ``CLOCK_MONOTONIC`` and the
+receiver converts each one into its Simulator's clock when it polls:
+``t_capture = t_poll - (monotonic_poll - monotonic_capture)`` (the frame's age on the
+shared clock, never negative; :func:`hardware_interface.clock.sim_time_of_monotonic`). With
+``capture_clock="simulator"`` they are passed through unchanged (a tracker that already
+stamps in the controller's clock). The age of the newest frame at acceptance is reported as
+``capture_age_s``.
 
 State: the held measurements and the counters live in the Context's discrete state; the
 UDP socket is the one external resource held by the object (see ``lli_robot.py``).
@@ -18,9 +24,10 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 from pydrake.systems.framework import LeafSystem
 
-from hardware_interface import protocol
+from hardware_interface import clock, protocol
 from hardware_interface.endpoints import (
     REJECTED_FIELDS,
     Address,
@@ -37,7 +44,9 @@ TRACKER_STATUS_FIELDS = (
     "frames_accepted",
     "frame_sequence",  # sequence of the newest accepted frame (0: none yet)
     "age_periods",  # polling periods since it was accepted (counts from the start if none)
+    "capture_age_s",  # monotonic clock: newest capture's age when accepted [s] (0: simulator)
 ) + REJECTED_FIELDS
+CAPTURE_CLOCKS = ("simulator", "monotonic")
 TRACKER_STATUS = {name: i for i, name in enumerate(TRACKER_STATUS_FIELDS)}
 
 
@@ -66,14 +75,21 @@ class TrackerReceiver(EndpointOwner, LeafSystem):
         session_id: the only session accepted (u32).
         period_s: polling period [s].
         tracker_address: the only sender accepted, or None for any sender.
+        capture_clock: ``simulator`` (pass capture times through) or ``monotonic``
+            (convert from the shared monotonic clock, module docstring).
         allow_remote: required to bind to anything but 127.0.0.0/8.
     """
 
     def __init__(self, bind: Address, session_id: int, period_s: float = 0.001,
-                 tracker_address: Address | None = None, *, allow_remote: bool = False):
+                 tracker_address: Address | None = None, *, capture_clock: str = "simulator",
+                 allow_remote: bool = False):
         super().__init__()
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s must be positive, got {period_s}")
+        if capture_clock not in CAPTURE_CLOCKS:
+            raise ValueError(f"capture_clock must be one of {CAPTURE_CLOCKS}, got "
+                             f"{capture_clock!r}")
+        self._monotonic = capture_clock == "monotonic"
         self._session_id = protocol.check_u32("session_id", session_id)
         self._tracker_address = (
             None if tracker_address is None else normalise_address(tracker_address)
@@ -100,8 +116,17 @@ class TrackerReceiver(EndpointOwner, LeafSystem):
         if frame is None:
             status[S["age_periods"]] += 1
         else:
+            monotonic_now, t_now = clock.now(), context.get_time()
+            ages = []
             for marker, index in self._markers.items():
-                discrete_state.set_value(index, frame.stereo_pixels(marker))
+                vector = np.array(frame.stereo_pixels(marker))
+                if self._monotonic:
+                    for k in range(len(measurement.CAMERAS)):
+                        i = k * measurement.PER_CAMERA + measurement.CAPTURE_TIME
+                        ages.append(monotonic_now - vector[i])
+                        vector[i] = clock.sim_time_of_monotonic(vector[i], t_now, monotonic_now)
+                discrete_state.set_value(index, vector)
+            status[S["capture_age_s"]] = max(0.0, min(ages)) if ages else 0.0
             status[S["frames_accepted"]] += screening.accepted
             status[S["frame_sequence"]] = frame.sequence
             status[S["age_periods"]] = 0

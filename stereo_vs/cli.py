@@ -6,6 +6,13 @@
                                 [--meshcat] [--no-replay] [--quiet]
     stereo-vs scenarios
     stereo-vs diagram SCENARIO [--set ...] --svg FILE
+    stereo-vs emulate SCENARIO --robot-port PORT --tracker udp://HOST:PORT [options]
+    stereo-vs deploy SCENARIO --robot udp://HOST:PORT --tracker udp://HOST:PORT [options]
+    stereo-vs track --left DEVICE --right DEVICE --to udp://HOST:PORT [--session N]
+
+``emulate`` (``hardware_interface.emulator``), ``deploy`` (``hardware_interface.deploy``) and
+``track`` (``hardware_interface.stereo_tracker``) are the deployment of
+``hardware_interface/PROTOCOL.md``; each documents its options and outputs.
 
 ``SCENARIO`` is a bundled name (``stereo-vs scenarios``) or a path to a YAML file; ``--set``
 uses the same typed override path as :func:`stereo_vs.scenario.load_scenario`. A scenario
@@ -68,6 +75,27 @@ def _parser() -> argparse.ArgumentParser:
     diagram.add_argument("--svg", type=Path, required=True, metavar="FILE",
                          help="SVG file to write (needs graphviz's dot)")
     diagram.set_defaults(run=_diagram)
+
+    from hardware_interface import deploy, emulator  # light: pydrake is imported on use
+
+    emulate = commands.add_parser("emulate", help="the robot and tracker side, emulated")
+    _add_scenario_arguments(emulate)
+    emulator.add_arguments(emulate)
+    emulate.set_defaults(run=_emulate)
+
+    deploy_parser = commands.add_parser("deploy", help="the controller against the bridge")
+    _add_scenario_arguments(deploy_parser)
+    deploy.add_arguments(deploy_parser)
+    deploy_parser.set_defaults(run=_deploy)
+
+    track = commands.add_parser("track", help="stream the stereo tracker from two cameras")
+    track.add_argument("--left", required=True, metavar="DEVICE",
+                       help="left camera: device index or video file")
+    track.add_argument("--right", required=True, metavar="DEVICE")
+    track.add_argument("--to", required=True, metavar="udp://HOST:PORT")
+    track.add_argument("--session", type=int, default=1, metavar="N")
+    track.add_argument("--max-frames", type=int, metavar="N")
+    track.set_defaults(run=_track)
     return parser
 
 
@@ -182,6 +210,35 @@ def _diagram(args) -> int:
         return 1
     print(f"wrote {svg}")
     return 0
+
+
+def _emulate(args) -> int:
+    from hardware_interface import emulator
+
+    return emulator.run(args, load_scenario(args.scenario, args.overrides))
+
+
+def _deploy(args) -> int:
+    from hardware_interface import deploy
+
+    overrides = list(args.overrides)
+    # Every system runs at the bridge cycle unless the controller period is set explicitly.
+    if not any(o.split("=", 1)[0].strip() == "controller.period_s" for o in overrides):
+        overrides.append(f"controller.period_s={1e-3 * args.cycle_ms!r}")
+    return deploy.run(args, load_scenario(args.scenario, overrides))
+
+
+def _track(args) -> int:
+    try:
+        from hardware_interface import stereo_tracker
+    except ImportError as error:
+        print(f"stereo-vs: track is not available ({error})", file=sys.stderr)
+        return 1
+    argv = ["--left", args.left, "--right", args.right, "--to", args.to,
+            "--session", str(args.session)]
+    if args.max_frames is not None:
+        argv += ["--max-frames", str(args.max_frames)]
+    return int(stereo_tracker.main(argv) or 0)
 
 
 def main(argv=None) -> int:
