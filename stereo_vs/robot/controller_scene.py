@@ -10,13 +10,14 @@ Collision filtering (both here and, as skipped pairs, in the true-world monitor)
 
 - bodies joined by a joint, or welded together, are filtered by MultibodyPlant itself
   (base_link is welded to the world, so base_link vs the table/obstacles is filtered too);
-- :data:`SELF_COLLISION_EXCLUDED_PAIRS`: pairs whose capsules are always within a few
-  centimetres (or overlap) by construction, measured over 3000 random poses within the
-  joint limits (``tests/systems/test_constraint_forces.py`` repeats the check): the wrist
-  group link_4 / link_5 / link_6 / ee_marker among itself, the forearm capsule running
-  alongside the upper arm's (link_2, link_4: -3 to +20 mm), and the upper arm's shoulder
-  end above the base (base_link, link_2: 25 to 117 mm). Their motion is bounded by the
-  joint limits (and the joint-limit barrier), not by a distance force;
+- :data:`SELF_COLLISION_EXCLUDED_PAIRS`: pairs whose geometries are always near (or
+  overlap) by construction, measured over 3000 random poses within the joint limits
+  (``tests/systems/test_constraint_forces.py`` repeats the check): the wrist group
+  link_4 / link_5 / link_6 / ee_marker among itself (-49 to +135 mm), the forearm capsule
+  running alongside the upper arm's (link_2, link_4: -3 to +20 mm), and the upper arm's
+  shoulder end above the base (base_link, link_2: 25 to 117 mm). A 0.1 m distance force
+  on them would act almost everywhere; their motion is bounded by the joint limits (and
+  the joint-limit barrier) instead;
 - :data:`TABLE_EXCLUDED_BODIES` vs the table: the base stands on it.
 
 The station calls :func:`add_obstacles` to register the same obstacles in the true world.
