@@ -15,7 +15,9 @@
    replay on the 1 ms grid does not reproduce. ``identical_ticks`` reports where that
    happens; the cost per tick is unaffected.
 
-Reports median / p99 / max per tick [us] over all ticks after the first 100 (start-up),
+Reports median / p99 / max per tick [us], wall clock and CPU time of this thread (the
+latter leaves out the time other processes take the core: this machine is shared), over
+all ticks after the first 100 (start-up),
 and the same for the ticks that carry a new camera frame (every 30 ms: EKF correction,
 Kabsch). Target (ISSUE): p99 <= 400 us. Provisional: 2 shared cores, other helpers run
 simulations at the same time. Usage::
@@ -85,7 +87,8 @@ def record(scenario, ticks: int, h: float):
 
 
 def replay(scenario, inputs, h: float):
-    """Per-tick cost [ns] of the controller alone, and its torque command after each tick.
+    """Per-tick wall and CPU (this thread) time [ns] of the controller alone, and its torque
+    command after each tick.
 
     After ``Initialize`` and after ``AdvanceTo(k h)`` the updates at k h are still pending:
     ``AdvanceTo((k + 1) h)`` handles them with the inputs fixed just before."""
@@ -98,16 +101,17 @@ def replay(scenario, inputs, h: float):
         port.FixValue(context, inputs[name][0])
     simulator.Initialize()
     torque = controller.GetOutputPort(TORQUE)
-    cost_ns = np.zeros(ticks)
+    wall_ns, cpu_ns = np.zeros(ticks), np.zeros(ticks)
     commanded = np.zeros((ticks, 6))
     for k in range(ticks):
         for name, port in ports.items():
             port.FixValue(context, inputs[name][k])
-        start = time.perf_counter_ns()
+        start, start_cpu = time.perf_counter_ns(), time.thread_time_ns()
         simulator.AdvanceTo((k + 1) * h)
-        cost_ns[k] = time.perf_counter_ns() - start
+        wall_ns[k] = time.perf_counter_ns() - start
+        cpu_ns[k] = time.thread_time_ns() - start_cpu
         commanded[k] = torque.Eval(context)
-    return cost_ns, commanded
+    return wall_ns, cpu_ns, commanded
 
 
 def summary(ns: np.ndarray) -> dict:
@@ -126,7 +130,7 @@ def main():
     ticks = int(round(args.seconds / h))
 
     inputs, recorded = record(scenario, ticks, h)
-    cost_ns, replayed = replay(scenario, inputs, h)
+    wall_ns, cpu_ns, replayed = replay(scenario, inputs, h)
     differs = np.nonzero(np.any(replayed[:-1] != recorded, axis=1))[0]
     identical_ticks = int(differs[0]) if differs.size else len(recorded)
 
@@ -148,14 +152,16 @@ def main():
         "ticks_per_camera_frame": frames,
         "target_p99_us": TARGET_P99_US,
         "replayed_torque_identical_ticks": identical_ticks,
-        "all_ticks": summary(cost_ns[steady]),
-        "ticks_without_frame": summary(cost_ns[steady & ~with_frame]),
-        "ticks_with_frame": summary(cost_ns[steady & with_frame]),
     }
-    for key in ("all_ticks", "ticks_without_frame", "ticks_with_frame"):
-        s = report[key]
-        print(f"{key:20s} median {s['median_us']:6.0f} us  p99 {s['p99_us']:6.0f} us  "
-              f"max {s['max_us']:6.0f} us  ({s['ticks']} ticks)")
+    for clock, ns in (("wall", wall_ns), ("cpu", cpu_ns)):
+        report[clock] = {
+            "all_ticks": summary(ns[steady]),
+            "ticks_without_frame": summary(ns[steady & ~with_frame]),
+            "ticks_with_frame": summary(ns[steady & with_frame]),
+        }
+        for key, s in report[clock].items():
+            print(f"{clock:4s} {key:20s} median {s['median_us']:6.0f} us  p99 {s['p99_us']:6.0f}"
+                  f" us  max {s['max_us']:6.0f} us  ({s['ticks']} ticks)")
     print(f"replayed torque identical to the recorded one for the first {identical_ticks} of "
           f"{len(recorded)} ticks")
     RESULT.parent.mkdir(parents=True, exist_ok=True)

@@ -6,11 +6,12 @@ time twice:
 - ``plain``: nothing wrapped; the real-time factor is ``sim_time / wall_time`` (and the same
   with process CPU time, less sensitive to the other work on this machine).
 - ``timed``: every LeafSystem callback of ``stereo_vs`` (methods named ``_calc*``,
-  ``_update*``, ``_initialize``, ``_capture*``, ``_publish``, ``_advance*``) is wrapped with
+  ``_update*``, ``_initialize``, ``_capture*``, ``_publish``, ``_advance*``) is wrapped like
   ``camera_chain.ExclusiveTimer`` (exclusive time: nested upstream callbacks reached through
-  ``Eval`` are subtracted), reported per system name as microseconds per 1 ms tick and
-  calls per tick. Whatever is not in a Python callback (plant, SceneGraph, Drake's
-  framework) is ``other_us_per_tick``.
+  ``Eval`` are subtracted) but with CPU time, reported per system name as microseconds per
+  1 ms tick and calls per tick. Whatever is not in a Python callback (plant, SceneGraph,
+  Drake's framework, the port lambdas) is ``other_us_per_tick`` (timed run's CPU time per
+  tick minus the callbacks).
 
 Target (ISSUE): real-time factor >= 2.0 on this 2-core machine. Provisional: 2 shared
 cores, other helpers run simulations at the same time. Usage::
@@ -31,6 +32,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import LeafSystem
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -39,7 +41,7 @@ from camera_chain import ExclusiveTimer  # noqa: E402  (benchmarks/ is not a pac
 from stereo_vs import station as station_module  # noqa: E402
 from stereo_vs import systems  # noqa: E402
 from stereo_vs.scenario import load_scenario  # noqa: E402
-from stereo_vs.simulation import run_scenario  # noqa: E402
+from stereo_vs.simulation import build_simulation  # noqa: E402
 
 RESULT = Path(__file__).resolve().parent / "results" / "realtime_factor.json"
 TARGET_RTF = 2.0
@@ -62,16 +64,18 @@ def leaf_system_classes():
 
 
 class PerSystemTimer(ExclusiveTimer):
-    """ExclusiveTimer keyed by the system's name (``self.get_name()``), not the method."""
+    """ExclusiveTimer keyed by the system's name (``self.get_name()``), not the method, and
+    counting CPU time of this thread (``time.thread_time_ns``): on a shared machine the
+    wall clock also counts the time other processes hold the core."""
 
     def wrap(self, name, function):
         def timed(system, *args, **kwargs):
             self._children_ns.append(0)
-            start = time.perf_counter_ns()
+            start = time.thread_time_ns()
             try:
                 return function(system, *args, **kwargs)
             finally:
-                total = time.perf_counter_ns() - start
+                total = time.thread_time_ns() - start
                 children = self._children_ns.pop()
                 self.samples[system.get_name()].append(total - children)
                 if self._children_ns:
@@ -94,12 +98,18 @@ def restore(originals):
         setattr(cls, name, original)
 
 
-def run(scenario_name: str, seconds: float):
+def run(scenario_name: str, seconds: float) -> dict:
+    """Builds the scenario's simulation as ``run_scenario`` does and times ``AdvanceTo`` only
+    (wall clock and CPU time of this thread; building the Diagrams is not counted)."""
     scenario = load_scenario(scenario_name, [f"duration_s={seconds}"])
-    cpu = time.process_time()
-    result = run_scenario(scenario, chunk_s=seconds)
-    cpu = time.process_time() - cpu
-    return result, cpu
+    simulator = Simulator(build_simulation(scenario).diagram)
+    simulator.Initialize()
+    wall, cpu = time.perf_counter(), time.thread_time()
+    simulator.AdvanceTo(seconds)
+    wall, cpu = time.perf_counter() - wall, time.thread_time() - cpu
+    return {"sim_time_s": seconds, "wall_time_s": wall, "cpu_time_s": cpu,
+            "realtime_factor": seconds / wall, "realtime_factor_cpu": seconds / cpu,
+            "wall_us_per_tick": 1e3 * wall / seconds, "cpu_us_per_tick": 1e3 * cpu / seconds}
 
 
 def main():
@@ -108,22 +118,16 @@ def main():
     parser.add_argument("--scenario", default="tx90_circle")
     args = parser.parse_args()
 
-    result, cpu = run(args.scenario, args.seconds)
-    ticks = result.sim_time_s / 1e-3
-    plain = {
-        "sim_time_s": result.sim_time_s,
-        "wall_time_s": result.wall_time_s,
-        "realtime_factor": result.sim_time_s / result.wall_time_s,
-        "realtime_factor_cpu": result.sim_time_s / cpu,
-        "wall_us_per_tick": 1e6 * result.wall_time_s / ticks,
-    }
+    plain = run(args.scenario, args.seconds)
+    ticks = args.seconds / 1e-3
     print(f"plain: RTF {plain['realtime_factor']:.2f} (CPU {plain['realtime_factor_cpu']:.2f}),"
-          f" {plain['wall_us_per_tick']:.0f} us per 1 ms tick")
+          f" {plain['wall_us_per_tick']:.0f} us wall, {plain['cpu_us_per_tick']:.0f} us CPU per"
+          " 1 ms tick")
 
     timer = PerSystemTimer()
     originals = install(timer)
     try:
-        timed_result, _ = run(args.scenario, args.seconds)
+        timed = run(args.scenario, args.seconds)
     finally:
         restore(originals)
     per_system = {}
@@ -135,7 +139,7 @@ def main():
             "median_us_per_call": float(np.median(ns) / 1e3),
         }
     callbacks_us = sum(v["us_per_tick"] for v in per_system.values())
-    timed_us = 1e6 * timed_result.wall_time_s / ticks
+    timed_us = timed["cpu_us_per_tick"]
     for name, v in per_system.items():
         print(f"  {name:32s} {v['us_per_tick']:7.1f} us/tick  {v['calls_per_tick']:5.2f} calls")
     print(f"  callbacks {callbacks_us:.0f} us/tick, rest {timed_us - callbacks_us:.0f} us/tick")
@@ -150,7 +154,7 @@ def main():
         "target_realtime_factor": TARGET_RTF,
         "plain": plain,
         "timed": {
-            "wall_us_per_tick": timed_us,
+            "cpu_us_per_tick": timed_us,
             "callbacks_us_per_tick": callbacks_us,
             "other_us_per_tick": timed_us - callbacks_us,
             "callbacks_per_tick": sum(v["calls_per_tick"] for v in per_system.values()),

@@ -79,9 +79,7 @@ class VirtualCompositeCamera(LeafSystem):
         X_V = vc.reorient(self._R_VCl, self._p_Cl.Eval(context))  # eq. 2
         Xdot_V = vc.reorient(self._R_VCl, self._v_Cl.Eval(context))  # d/dt eq. 2
         Xddot_V = vc.reorient(self._R_VCl, self._a_Cl.Eval(context))
-        X_s = vc.virtual_project(self._camera, X_V)  # eq. 8
-        Xdot_s = vc.J_alpha(self._camera, X_V) @ Xdot_V  # eq. 9
-        Xddot_s = vc.visual_acceleration(self._camera, X_V, Xdot_V, Xddot_V)  # d/dt eq. 9
+        X_s, Xdot_s, Xddot_s = vc.visual_motion(self._camera, X_V, Xdot_V, Xddot_V)  # eqs. 8-9
         value.set_value(np.concatenate([X_V, Xdot_V, X_s, Xdot_s, Xddot_s]))
 
     def _calc_output(self, start, context, output):

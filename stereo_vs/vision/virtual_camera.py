@@ -192,9 +192,25 @@ def J_v_dot(camera: VirtualCamera, X_V, Xdot_V) -> np.ndarray:
 def visual_acceleration(camera: VirtualCamera, X_V, Xdot_V, Xddot_V) -> np.ndarray:
     """``Xddot_s = diag(fb) (J_v Xddot_V + Jdot_v Xdot_V)`` [px/s^2], the time derivative of
     eq. (9) ``Xdot_s = J_alpha Xdot_V`` (single point; X_V [m], rates [m/s], [m/s^2])."""
-    Xdot_V = np.asarray(Xdot_V, dtype=float)
-    return J_alpha(camera, X_V) @ np.asarray(Xddot_V, dtype=float) + camera.fb * (
+    return _acceleration(camera, J_alpha(camera, X_V), X_V, np.asarray(Xdot_V, dtype=float),
+                         Xddot_V)
+
+
+def _acceleration(camera, J_alpha_value, X_V, Xdot_V, Xddot_V) -> np.ndarray:
+    return J_alpha_value @ np.asarray(Xddot_V, dtype=float) + camera.fb * (
         J_v_dot(camera, X_V, Xdot_V) @ Xdot_V
+    )  # d/dt eq. 9
+
+
+def visual_motion(camera: VirtualCamera, X_V, Xdot_V, Xddot_V):
+    """``(X_s, Xdot_s, Xddot_s)`` of one point: eq. (8), eq. (9) and
+    :func:`visual_acceleration`, sharing one J_alpha [px, px/s, px/s^2]."""
+    Xdot_V = np.asarray(Xdot_V, dtype=float)
+    J = J_alpha(camera, X_V)
+    return (
+        virtual_project(camera, X_V),  # eq. 8
+        J @ Xdot_V,  # eq. 9
+        _acceleration(camera, J, X_V, Xdot_V, Xddot_V),
     )
 
 
