@@ -132,6 +132,39 @@ class TargetMotion(LeafSystem):
         poses.set_value(self._frame_id, RigidTransform(self._position_cache.Eval(context)))
 
 
+def _transitions_done(t: float, keyframes) -> bool:
+    """True when every keyframe started by time t has finished its transition, i.e. when
+    ``trajectories.rig_pose`` uses s = 1 (smoothstep clamps) for all of them at t."""
+    return all(
+        transition_s <= 0 or (t - time_s) / transition_s >= 1.0
+        for time_s, _, _, transition_s in keyframes[1:]
+        if t >= time_s
+    )
+
+
+def rig_static_poses(keyframes) -> list[tuple[float, float, RigidTransform]]:
+    """``[(start_s, end_s, X_WCl)]``: the intervals in which the rig stands still.
+
+    Keyframe k's interval ends when keyframe k + 1 starts; it holds the pose once every
+    started transition is done (:func:`_transitions_done`), where ``rig_pose`` no longer
+    depends on t. Those poses are computed once here, so a 1 ms evaluation between the
+    scenario's rig moves is a lookup.
+    """
+    times = [k[0] for k in keyframes[1:]]
+    out = []
+    for k, end in enumerate([*times, np.inf]):
+        begin = -np.inf if k == 0 else times[k - 1]
+        start = begin
+        if k > 0:  # the first instant at which the started transitions are all done
+            start = max(begin, *(t0 + max(d, 0.0) for t0, _, _, d in keyframes[1 : k + 1]))
+            while not _transitions_done(start, keyframes):
+                start = np.nextafter(start, np.inf)
+        if start < end:
+            R, p = trajectories.rig_pose(start, keyframes)
+            out.append((start, end, RigidTransform(RotationMatrix(R), p)))
+    return out
+
+
 def rig_keyframes(cameras_config):
     """The scenario's rig poses as (time_s, R_WCl, p_WCl, transition_s) tuples."""
     out = []
@@ -160,6 +193,7 @@ class RigMotion(LeafSystem):
     def __init__(self, scene_graph, cameras_config, p_ClCr):
         super().__init__()
         self._keyframes = rig_keyframes(cameras_config)
+        self._static_poses = rig_static_poses(self._keyframes)
         self._pose_cache = self.DeclareCacheEntry(
             "X_WCl",
             ValueProducer(
@@ -201,6 +235,9 @@ class RigMotion(LeafSystem):
         return self._frame_id
 
     def pose(self, t: float) -> RigidTransform:
+        for start, end, X_WCl in self._static_poses:
+            if start <= t < end:  # (t - t0) / d only grows with t: still done after start
+                return X_WCl
         R, p = trajectories.rig_pose(t, self._keyframes)
         return RigidTransform(RotationMatrix(R), p)
 

@@ -3,6 +3,8 @@ math, and the caches follow their inputs (a changed input is never served a stal
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
 from pydrake.math import RollPitchYaw, RotationMatrix
@@ -118,3 +120,32 @@ def test_kinematics_outputs_follow_q_and_v_separately():
             system.GetOutputPort("Jqdot_BP").Eval(context).reshape(3, 3),
             (J_plus - J_minus) / (2 * h), atol=1e-7 * max(1.0, np.linalg.norm(v)),
         )
+
+
+def test_rig_pose_lookups_between_moves_equal_the_schedule():
+    """RigMotion serves the still intervals from precomputed poses: equal to the schedule
+    (``trajectories.rig_pose``) at every time, with steps, transitions and a transition
+    still running when the next keyframe starts."""
+    from stereo_vs import trajectories
+    from stereo_vs.scenario import load_scenario
+    from stereo_vs.systems.world_motion import RigMotion
+
+    cameras = load_scenario(None).cameras
+    base = cameras.rig_poses[0]
+    cameras.rig_poses = [
+        dataclasses.replace(base, time_s=0.0),
+        dataclasses.replace(base, time_s=0.3, position=[1.2, -1.5, 1.1], transition_s=0.0),
+        dataclasses.replace(base, time_s=0.5, position=[1.3, -1.4, 0.9], roll_deg=5.0,
+                            transition_s=0.25),
+        dataclasses.replace(base, time_s=0.6, position=[1.1, -1.7, 1.0], transition_s=0.1),
+        dataclasses.replace(base, time_s=1.0, position=[1.4, -1.6, 1.0], roll_deg=-4.0,
+                            transition_s=0.07),
+    ]
+    rig = RigMotion(None, cameras, [0.2, 0.0, 0.0])
+    keyframes = rig._keyframes
+    assert len(rig._static_poses) == 4  # 0-0.3, 0.3-0.5, after 0.75 until 1.0, after 1.07
+    for t in np.concatenate([np.linspace(-0.1, 1.5, 3201), [0.75, 1.07, 0.3, 1.0]]):
+        R, p = trajectories.rig_pose(t, keyframes)
+        X = rig.pose(t)
+        np.testing.assert_array_equal(X.rotation().matrix(), RotationMatrix(R).matrix())
+        np.testing.assert_array_equal(X.translation(), p)
