@@ -48,9 +48,9 @@ from stereo_vs.constraints.potentials import (
     spring_shape,
 )
 
-# Beyond this condition number J_P^{-T} grad w is not trusted (the manipulability direction
-# is undefined at the singularity itself).
-MAX_JACOBIAN_CONDITION = 1e10
+# Below this manipulability [m^3] (w is ~0.1 m^3 in the open workspace) J_P^{-T} grad w is
+# not trusted: the manipulability direction is undefined at the singularity itself.
+MIN_MANIPULABILITY = 1e-12
 
 
 @dataclasses.dataclass(frozen=True)
@@ -179,20 +179,21 @@ def manipulability_task_torque(q, q_dot, p: Potential, g: ArmGeometry = ArmGeome
 
     Returns:
         (tau (3) [N m], |F| [N], ok): ``ok`` is False, with zero torque, where ``D_r`` is
-        undefined (``J_P`` singular within ``MAX_JACOBIAN_CONDITION`` or grad w = 0). Near
-        the elbow singularity ``|tau| = |F| |grad w| / |J^-T grad w| -> 0``: the loss of
+        undefined (``w < MIN_MANIPULABILITY`` or a non-finite direction). Near the elbow
+        singularity ``|tau| = |F| |grad w| / |J^-T grad w| -> 0``: the loss of
         authority METHOD_NOTES 12 warns about.
     """
     w = manipulability(q, g)
-    zero = (np.zeros(3), 0.0, True)
     if w >= p.influence:
-        return zero  # outside the band: no direction needed
-    J = point_jacobian(q, g)
-    grad = manipulability_gradient(q, g)
-    if not np.linalg.cond(J) < MAX_JACOBIAN_CONDITION or not np.any(grad):
+        return np.zeros(3), 0.0, True  # outside the band: no direction needed
+    if not w >= MIN_MANIPULABILITY:
         return np.zeros(3), 0.0, False
-    direction = np.linalg.solve(J.T, grad)
-    direction = direction / np.linalg.norm(direction)
+    J = point_jacobian(q, g)
+    direction = np.linalg.solve(J.T, manipulability_gradient(q, g))
+    norm = float(np.linalg.norm(direction))
+    if not (np.isfinite(norm) and norm > 0.0):
+        return np.zeros(3), 0.0, False
+    direction = direction / norm
     x_dot = J @ np.asarray(q_dot, dtype=float)[:3]
     magnitude = smooth_saturation(
         p.gain * spring_shape(w, p.influence, p.alpha)

@@ -39,6 +39,7 @@ from pydrake.geometry import (
 )
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
+from pydrake.multibody.tree import FixedOffsetFrame
 from pydrake.systems.framework import DiagramBuilder
 
 from stereo_vs.robot import tx90
@@ -151,8 +152,11 @@ class ControllerScene:
     every user writes q (and v) with :meth:`set_state` before reading anything, and they
     must not be shared between simultaneously running simulations (threads).
 
-    ``arm_geometries`` maps each arm GeometryId to its body; ``obstacle_ids`` are in the order
-    of ``obstacles_B``; ``table_id`` is None without a table.
+    ``arm_geometries`` maps each arm GeometryId to its body; ``geometry_frames`` maps it to a
+    plant frame G fixed at the geometry's pose on that body (so a witness point ``p_GC``
+    returned by a distance query can go straight into a Jacobian query, no transform);
+    ``obstacle_ids`` are in the order of ``obstacles_B``; ``table_id`` is None without a
+    table.
     """
 
     diagram: object
@@ -163,6 +167,7 @@ class ControllerScene:
     plant_context: object
     scene_graph_context: object
     arm_geometries: dict
+    geometry_frames: dict
     obstacle_ids: list
     table_id: object
 
@@ -195,6 +200,13 @@ def make_controller_scene(
     plant, scene_graph = AddMultibodyPlantSceneGraph(builder, time_step=0.0)
     plant.set_name("controller_scene_plant")
     model = tx90.add_tx90(plant, mass_scale=mass_scale)
+    arm = arm_collision_geometries(plant, model)
+    inspector = scene_graph.model_inspector()
+    geometry_frames = {
+        gid: plant.AddFrame(FixedOffsetFrame(f"{body.name()}_geometry_{k}", body.body_frame(),
+                                             inspector.GetPoseInFrame(gid)))
+        for k, (gid, body) in enumerate(arm.items())
+    }
     world = plant.world_body()
     friction = CoulombFriction(0.5, 0.5)
     names = [ob.name for ob in obstacles_B]
@@ -211,7 +223,6 @@ def make_controller_scene(
                                                    TABLE_NAME, friction)
     plant.Finalize()
 
-    arm = arm_collision_geometries(plant, model)
     declaration = CollisionFilterDeclaration()
     for pair in SELF_COLLISION_EXCLUDED_PAIRS:
         a, b = (plant.GetBodyByName(name, model) for name in pair)
@@ -229,5 +240,5 @@ def make_controller_scene(
     context = diagram.CreateDefaultContext()
     return ControllerScene(
         diagram, plant, scene_graph, model, context, plant.GetMyMutableContextFromRoot(context),
-        scene_graph.GetMyContextFromRoot(context), arm, obstacle_ids, table_id,
+        scene_graph.GetMyContextFromRoot(context), arm, geometry_frames, obstacle_ids, table_id,
     )

@@ -143,15 +143,11 @@ class ConstraintForces(LeafSystem):
         if nq != 6 or nv != 6:
             raise ValueError(f"ConstraintForces expects the 6-joint TX90 scene, got {nq}/{nv}")
 
-        # GeometryId -> (kind, body, X_BodyG): kind is "arm", "obstacles" or "table".
-        inspector = scene.scene_graph.model_inspector()
-        self._geometries = {
-            gid: ("arm", body, inspector.GetPoseInFrame(gid))
-            for gid, body in scene.arm_geometries.items()
-        }
-        self._geometries.update({gid: ("obstacles", None, None) for gid in scene.obstacle_ids})
+        # GeometryId -> (kind, frame G fixed at the geometry): kind "arm", "obstacles", "table".
+        self._geometries = {gid: ("arm", frame) for gid, frame in scene.geometry_frames.items()}
+        self._geometries.update({gid: ("obstacles", None) for gid in scene.obstacle_ids})
         if scene.table_id is not None:
-            self._geometries[scene.table_id] = ("table", None, None)
+            self._geometries[scene.table_id] = ("table", None)
 
         self._q = self.DeclareVectorInputPort("q", nq)
         self._v = self.DeclareVectorInputPort("v", nv)
@@ -201,24 +197,25 @@ class ConstraintForces(LeafSystem):
         q, v = self._q.Eval(context), self._v.Eval(context)
         status = np.zeros(STATUS_SIZE - 1)
         tau = np.zeros(6)
-        ok = bool(np.all(np.isfinite(q)) and np.all(np.isfinite(v)))
+        ok = bool(np.isfinite(q).all() and np.isfinite(v).all())
         if ok:
             try:
                 tau = self._torques(q, v, status)
             except RuntimeError:  # a failed distance query
                 ok = False
-            ok = ok and bool(np.all(np.isfinite(tau)) and np.all(np.isfinite(status)))
+            # Also catches a non-finite separating direction or witness point of a pair.
+            ok = ok and bool(np.isfinite(tau).all() and np.isfinite(status).all())
         if not ok:
             tau, status = np.zeros(6), np.zeros(STATUS_SIZE - 1)
         status[STATUS["ok"]] = float(ok)
         value.set_value(_Evaluation(tau if self._enabled else np.zeros(6), status))
 
     # ---- the forces --------------------------------------------------------------------
-    def _jacobian(self, body, p_BodyC) -> np.ndarray:
-        """3 x 6 translational Jacobian of the point C fixed in ``body``, in B."""
+    def _jacobian(self, frame_G, p_GC) -> np.ndarray:
+        """3 x 6 translational Jacobian of the point C fixed in frame G, in B."""
         return self._plant.CalcJacobianTranslationalVelocity(
-            self._scene.plant_context, JacobianWrtVariable.kV, body.body_frame(),
-            p_BodyC, self._frame_B, self._frame_B,
+            self._scene.plant_context, JacobianWrtVariable.kV, frame_G, p_GC, self._frame_B,
+            self._frame_B,
         )
 
     def _add(self, status, name, magnitude, tau_part, tau):
@@ -238,23 +235,23 @@ class ConstraintForces(LeafSystem):
         pairs = scene.query_object().ComputeSignedDistancePairwiseClosestPoints(
             self._query_range)
         for pair in pairs:
-            (kind_a, body_a, X_AG), (kind_b, body_b, X_BG) = (self._geometries[pair.id_A],
-                                                              self._geometries[pair.id_B])
-            n, p_Ca, p_Cb = pair.nhat_BA_W, pair.p_ACa, pair.p_BCb
-            if kind_a != "arm":  # put the arm first: the force pushes A along n_BA
-                kind_a, kind_b, body_a, body_b = kind_b, kind_a, body_b, body_a
-                X_AG, X_BG, p_Ca, p_Cb, n = X_BG, X_AG, p_Cb, p_Ca, -n
+            (kind_a, frame_a), (kind_b, frame_b) = (self._geometries[pair.id_A],
+                                                    self._geometries[pair.id_B])
+            swap = kind_a != "arm"  # put the arm first: the force pushes A along n_BA
+            if swap:
+                kind_a, kind_b, frame_a, frame_b = kind_b, kind_a, frame_b, frame_a
             name = "self_collision" if kind_b == "arm" else kind_b
             d = pair.distance
             minimum[name] = min(minimum[name], d)
             p = self._potential[name]
             if d >= p.influence or not self._on[name]:
                 continue
-            if not np.all(np.isfinite(n)):
-                raise RuntimeError("non-finite separating direction")
-            J = self._jacobian(body_a, X_AG @ p_Ca)
+            n, p_Ca, p_Cb = pair.nhat_BA_W, pair.p_ACa, pair.p_BCb
+            if swap:
+                n, p_Ca, p_Cb = -n, p_Cb, p_Ca
+            J = self._jacobian(frame_a, p_Ca)
             if name == "self_collision":
-                J = J - self._jacobian(body_b, X_BG @ p_Cb)
+                J = J - self._jacobian(frame_b, p_Cb)
             f = repulsive_magnitude(d, float(n @ (J @ v)), p)
             if f > 0.0:
                 per_force[name] = per_force.get(name, 0.0) + J.T @ (f * n)
