@@ -63,7 +63,89 @@ def _distort_ideal_pixel(intrinsics: projection.PinholeIntrinsics, pixel) -> tup
     return distorted, bool(ok)
 
 
-class ColorBlobTracker(LeafSystem):
+class StereoCameraSource(LeafSystem):
+    """Base of a simulated camera source: the published measurements and their timing.
+
+    Declares, per marker, the discrete state and the state output port
+    ``{marker}_stereo_pixels`` (:mod:`stereo_vs.measurement` layout). A subclass declares its
+    inputs and extra state, then calls :meth:`_declare_exposure_events`, and implements
+    :meth:`_expose`. Timing as in the pinhole cameras: an exposure every ``period_s`` at
+    ``t = k period_s``; with ``latency_s == 0`` it is published at once, with
+    ``0 < latency_s < period_s`` it waits in a pending state and a second periodic event at
+    offset ``latency_s`` publishes it (the vectors keep the exposure time).
+    (:class:`stereo_vs.systems.stereo_cameras.PinholeStereoCameras` has the same machinery
+    written out; it could derive from this class.)
+    """
+
+    def __init__(self, markers, period_s: float, latency_s: float):
+        super().__init__()
+        if not period_s > 0.0:
+            raise ValueError(f"period_s must be > 0, got {period_s}")
+        if not 0.0 <= latency_s < period_s:
+            raise ValueError(
+                f"latency_s must satisfy 0 <= latency_s < period_s = {period_s}, got {latency_s}"
+            )
+        self._markers = tuple(markers)
+        for m in self._markers:
+            measurement.port_name(m)  # Raises on an unknown marker.
+        if len(set(self._markers)) != len(self._markers):
+            raise ValueError(f"markers must be unique, got {self._markers}")
+        self._period_s = float(period_s)
+        self._latency_s = float(latency_s)
+        self._published = [self.DeclareDiscreteState(measurement.SIZE) for _ in self._markers]
+        for m, group in zip(self._markers, self._published, strict=True):
+            self.DeclareStateOutputPort(measurement.port_name(m), group)
+        self._pending = None
+
+    def _declare_exposure_events(self) -> None:
+        if self._latency_s > 0.0:
+            self._pending = self.DeclareDiscreteState(measurement.SIZE * len(self._markers))
+            self.DeclarePeriodicDiscreteUpdateEvent(
+                period_sec=self._period_s, offset_sec=0.0, update=self._expose_to_pending
+            )
+            self.DeclarePeriodicDiscreteUpdateEvent(
+                period_sec=self._period_s, offset_sec=self._latency_s, update=self._publish
+            )
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(
+                period_sec=self._period_s, offset_sec=0.0, update=self._expose_to_published
+            )
+
+    @property
+    def period_s(self) -> float:
+        return self._period_s
+
+    @property
+    def latency_s(self) -> float:
+        return self._latency_s
+
+    @property
+    def markers(self) -> tuple[str, ...]:
+        return self._markers
+
+    def _expose(self, context, discrete_state) -> list[np.ndarray]:
+        """One exposure: a measurement vector per marker (may write the subclass's state)."""
+        raise NotImplementedError
+
+    def _expose_to_published(self, context, discrete_state):
+        for group, value in zip(self._published, self._expose(context, discrete_state),
+                                strict=True):
+            discrete_state.get_mutable_vector(group).SetFromVector(value)
+
+    def _expose_to_pending(self, context, discrete_state):
+        discrete_state.get_mutable_vector(self._pending).SetFromVector(
+            np.concatenate(self._expose(context, discrete_state))
+        )
+
+    def _publish(self, context, discrete_state):
+        pending = context.get_discrete_state(self._pending).get_value()
+        for i, group in enumerate(self._published):
+            discrete_state.get_mutable_vector(group).SetFromVector(
+                pending[i * measurement.SIZE : (i + 1) * measurement.SIZE]
+            )
+
+
+class ColorBlobTracker(StereoCameraSource):
     """Finds each marker's colour blob in two RGBA images every ``period_s``.
 
     .. pydrake_system::
@@ -101,18 +183,7 @@ class ColorBlobTracker(LeafSystem):
     def __init__(self, intrinsics, colours, markers=measurement.MARKERS, period_s: float = 0.030,
                  latency_s: float = 0.0, window_px: int = 80, min_area_px: float = 6,
                  max_area_px: float = 20000, min_fill_ratio: float = 0.4):
-        super().__init__()
-        if not period_s > 0.0:
-            raise ValueError(f"period_s must be > 0, got {period_s}")
-        if not 0.0 <= latency_s < period_s:
-            raise ValueError(
-                f"latency_s must satisfy 0 <= latency_s < period_s = {period_s}, got {latency_s}"
-            )
-        self._markers = tuple(markers)
-        for m in self._markers:
-            measurement.port_name(m)  # Raises on an unknown marker.
-        if len(set(self._markers)) != len(self._markers):
-            raise ValueError(f"markers must be unique, got {self._markers}")
+        super().__init__(markers, period_s, latency_s)
         missing = [m for m in self._markers if m not in colours]
         if missing:
             raise ValueError(f"no HSV range for markers {missing}")
@@ -125,52 +196,21 @@ class ColorBlobTracker(LeafSystem):
         self._intrinsics = tuple(intrinsics)
         if len(self._intrinsics) != len(measurement.CAMERAS):
             raise ValueError("intrinsics must be (left, right)")
-        self._period_s = float(period_s)
-        self._latency_s = float(latency_s)
-
         self._image_ports = [
             self.DeclareAbstractInputPort(f"{camera}_color_image",
                                           AbstractValue.Make(ImageRgba8U()))
             for camera in measurement.CAMERAS
         ]
-        self._published = [self.DeclareDiscreteState(measurement.SIZE) for _ in self._markers]
         status_size = len(self._markers) * len(measurement.CAMERAS) * len(BLOB_STATUS_FIELDS)
         status0 = np.zeros(status_size)
         status0[[blob_status_index(i, j, "reason") for i in range(len(self._markers))
                  for j in range(len(measurement.CAMERAS))]] = float(blob_tracker.Reason.NOT_FOUND)
         self._status = self.DeclareDiscreteState(status0)
-        for m, group in zip(self._markers, self._published, strict=True):
-            self.DeclareStateOutputPort(measurement.port_name(m), group)
         self.DeclareStateOutputPort("blob_status", self._status)
+        self._declare_exposure_events()
 
-        if self._latency_s > 0.0:
-            self._pending = self.DeclareDiscreteState(measurement.SIZE * len(self._markers))
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                period_sec=self._period_s, offset_sec=0.0, update=self._capture_to_pending
-            )
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                period_sec=self._period_s, offset_sec=self._latency_s, update=self._publish
-            )
-        else:
-            self._pending = None
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                period_sec=self._period_s, offset_sec=0.0, update=self._capture_to_published
-            )
-
-    @property
-    def period_s(self) -> float:
-        return self._period_s
-
-    @property
-    def latency_s(self) -> float:
-        return self._latency_s
-
-    @property
-    def markers(self) -> tuple[str, ...]:
-        return self._markers
-
-    def _capture(self, context) -> tuple[list[np.ndarray], np.ndarray]:
-        """One exposure: (a measurement vector per marker, the new blob_status)."""
+    def _expose(self, context, discrete_state) -> list[np.ndarray]:
+        """Detects every marker in both images; writes blob_status; returns the vectors."""
         t = context.get_time()
         status = context.get_discrete_state(self._status).CopyToVector()
         pixels = np.zeros((len(self._markers), 2, 2))
@@ -199,27 +239,9 @@ class ColorBlobTracker(LeafSystem):
                 if d.valid:
                     pixels[i, j], valid[i, j] = _distort_ideal_pixel(self._intrinsics[j],
                                                                      d.pixel)
-        out = [measurement.pack(pixels[i, 0], valid[i, 0], t, pixels[i, 1], valid[i, 1], t)
-               for i in range(len(self._markers))]
-        return out, status
-
-    def _capture_to_published(self, context, discrete_state):
-        values, status = self._capture(context)
-        for group, value in zip(self._published, values, strict=True):
-            discrete_state.get_mutable_vector(group).SetFromVector(value)
         discrete_state.get_mutable_vector(self._status).SetFromVector(status)
-
-    def _capture_to_pending(self, context, discrete_state):
-        values, status = self._capture(context)
-        discrete_state.get_mutable_vector(self._pending).SetFromVector(np.concatenate(values))
-        discrete_state.get_mutable_vector(self._status).SetFromVector(status)
-
-    def _publish(self, context, discrete_state):
-        pending = context.get_discrete_state(self._pending).get_value()
-        for i, group in enumerate(self._published):
-            discrete_state.get_mutable_vector(group).SetFromVector(
-                pending[i * measurement.SIZE : (i + 1) * measurement.SIZE]
-            )
+        return [measurement.pack(pixels[i, 0], valid[i, 0], t, pixels[i, 1], valid[i, 1], t)
+                for i in range(len(self._markers))]
 
 
 def render_engine_params() -> RenderEngineVtkParams:

@@ -153,9 +153,10 @@ def coverage_weighted_centroid(hsv: np.ndarray, blob: np.ndarray, colour: HsvRan
     A thresholded mask puts each anti-aliased edge pixel fully in or out, which moves the
     centroid by up to ~0.2 px on small blobs. Here the weights are: 1 inside the blob's
     erosion (fully covered), and on the blob's edge and the one-pixel ring around it (pixels
-    of the marker's hue only), the pixel's chroma ``S V / 255`` over the interior's median
-    chroma, clipped to [0, 1]. On an achromatic background the chroma of a blend is linear in
-    the covered fraction, so the weight is that fraction. ``hsv`` and ``blob`` (bool) cover
+    whose hue is within :data:`EDGE_HUE_MARGIN` of the marker's range), the pixel's chroma
+    ``S V / 255`` over the interior's median chroma, clipped to [0, 1]. On an achromatic
+    background the chroma of a blend is linear in the covered fraction, so the weight is that
+    fraction. ``hsv`` and ``blob`` (bool) cover
     the same region, which must include a one-pixel margin around the blob.
     """
     blob_u8 = blob.astype(np.uint8)
