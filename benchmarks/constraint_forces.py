@@ -73,6 +73,7 @@ def time_ticks(system, context, q_of_tick, v_of_tick, ticks: int) -> dict:
     us = np.asarray(ns) / 1e3
     return {
         "ticks": int(us.size),
+        "p10_us": float(np.percentile(us, 10)),  # the least disturbed ticks: intrinsic cost
         "median_us": float(np.median(us)),
         "p99_us": float(np.percentile(us, 99)),
         "mean_distance_pairs_inside": float(np.mean(active)),
@@ -117,7 +118,8 @@ def main() -> None:
     out.parent.mkdir(exist_ok=True)
     out.write_text(json.dumps(result, indent=2) + "\n")
     for name, case in cases.items():
-        print(f"{name}: median {case['median_us']:.1f} us (p99 {case['p99_us']:.1f}), "
+        print(f"{name}: median {case['median_us']:.1f} us (p10 {case['p10_us']:.1f}, "
+              f"p99 {case['p99_us']:.1f}), "
               f"{case['mean_distance_pairs_inside']:.1f} pairs inside")
     print(f"wrote {out}")
 
