@@ -156,8 +156,8 @@ def coverage_weighted_centroid(hsv: np.ndarray, blob: np.ndarray, colour: HsvRan
     whose hue is within :data:`EDGE_HUE_MARGIN` of the marker's range), the pixel's chroma
     ``S V / 255`` over the interior's median chroma, clipped to [0, 1]. On an achromatic
     background the chroma of a blend is linear in the covered fraction, so the weight is that
-    fraction. ``hsv`` and ``blob`` (bool) cover
-    the same region, which must include a one-pixel margin around the blob.
+    fraction. ``hsv`` and ``blob`` (bool) cover the same region, which must include a
+    one-pixel margin around the blob.
     """
     blob_u8 = blob.astype(np.uint8)
     interior = cv2.erode(blob_u8, _KERNEL_3X3, borderType=cv2.BORDER_CONSTANT,
