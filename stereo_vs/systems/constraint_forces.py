@@ -45,6 +45,14 @@ def potential_from_config(force_config, angular: bool = False) -> Potential:
     return Potential(float(influence), f.gain, f.alpha, f.damping, f.max_force)
 
 
+def witness_arm_first(pair, swap: bool):
+    """(n, p_ACa, p_BCb) of a SignedDistancePair with the roles of A and B exchanged when
+    ``swap``: ``n`` always pushes the first geometry away from the second (``nhat_BA``)."""
+    if swap:
+        return -pair.nhat_BA_W, pair.p_BCb, pair.p_ACa
+    return pair.nhat_BA_W, pair.p_ACa, pair.p_BCb
+
+
 @dataclasses.dataclass
 class _Evaluation:
     tau: np.ndarray
@@ -246,9 +254,7 @@ class ConstraintForces(LeafSystem):
             p = self._potential[name]
             if d >= p.influence or not self._on[name]:
                 continue
-            n, p_Ca, p_Cb = pair.nhat_BA_W, pair.p_ACa, pair.p_BCb
-            if swap:
-                n, p_Ca, p_Cb = -n, p_Cb, p_Ca
+            n, p_Ca, p_Cb = witness_arm_first(pair, swap)
             J = self._jacobian(frame_a, p_Ca)
             if name == "self_collision":
                 J = J - self._jacobian(frame_b, p_Cb)

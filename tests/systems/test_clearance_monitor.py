@@ -6,7 +6,7 @@ import itertools
 
 import numpy as np
 import pytest
-from pydrake.geometry import Box
+from pydrake.geometry import Box, Capsule, Cylinder
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph, CoulombFriction
 from pydrake.systems.framework import DiagramBuilder
@@ -126,6 +126,23 @@ def test_table_clearance_is_the_lowest_point_and_matches_drakes_distance_to_a_bi
         else:
             assert clearance <= 1e-6
     assert 0.0 < world.clearance(Q_TABLE)[2] < 0.03
+
+
+@pytest.mark.parametrize("kind", ["cylinder", "capsule"])
+def test_lowest_point_of_tilted_round_shapes_matches_sampled_surfaces(kind):
+    shape = Cylinder(0.04, 0.3) if kind == "cylinder" else Capsule(0.05, 0.25)
+    X = RigidTransform(RollPitchYaw(0.7, 0.3, -0.4), [0.2, -0.1, 0.6])
+    R, half = X.rotation().matrix(), 0.5 * shape.length()
+    t = np.linspace(0.0, 2.0 * np.pi, 20001)
+    if kind == "cylinder":  # the two rims
+        rim = np.stack([np.cos(t), np.sin(t), np.zeros_like(t)])
+        points = [X @ (shape.radius() * rim + np.array([[0], [0], [s * half]]))
+                  for s in (-1, 1)]
+        sampled = min(p[2].min() for p in points)
+    else:  # the two end spheres
+        sampled = min((X @ np.array([0, 0, s * half]))[2] - shape.radius() for s in (-1, 1))
+    assert R[2, 2] ** 2 < 0.95  # really tilted
+    assert lowest_point_z(shape, X) == pytest.approx(sampled, abs=1e-8)
 
 
 def test_lowest_point_of_a_rotated_box_is_its_lowest_corner():

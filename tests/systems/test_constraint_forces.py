@@ -7,6 +7,7 @@ import dataclasses
 
 import numpy as np
 import pytest
+from pydrake.geometry import SignedDistancePair
 from pydrake.math import RigidTransform
 from pydrake.multibody.plant import AddMultibodyPlantSceneGraph
 from pydrake.multibody.tree import JacobianWrtVariable
@@ -24,6 +25,7 @@ from stereo_vs.systems.constraint_forces import (
     STATUS_SIZE,
     ConstraintForces,
     potential_from_config,
+    witness_arm_first,
 )
 
 RNG_SEED = 414
@@ -328,3 +330,21 @@ def test_non_finite_input_gives_zero_torque_and_is_counted(bad):
     context.SetDiscreteState(system.EvalUniquePeriodicDiscreteUpdate(context))
     assert system.GetOutputPort("constraint_status").Eval(context)[
         STATUS["bad_evaluations"]] == 1.0
+
+
+def test_pair_roles_swap_when_the_arm_is_second():
+    """Drake reports the lower GeometryId first (the arm, registered before obstacles), so
+    the swapped branch is exercised here with the same pair listed the other way round."""
+    scene = cs.make_controller_scene(table_B=cs.table_in_base(TableConfig(), RigidTransform()))
+    scene.set_state(np.radians(Q_TABLE_DEG))
+    query = scene.query_object()
+    (pair, *_) = [p for p in query.ComputeSignedDistancePairwiseClosestPoints(0.05)
+                  if scene.table_id in (p.id_A, p.id_B)]
+    assert pair.id_B == scene.table_id
+    swapped = SignedDistancePair(id_A=pair.id_B, id_B=pair.id_A, p_ACa=pair.p_BCb,
+                                 p_BCb=pair.p_ACa, distance=pair.distance,
+                                 nhat_BA_W=-pair.nhat_BA_W)
+    for got, want in zip(witness_arm_first(swapped, True), witness_arm_first(pair, False),
+                         strict=True):
+        np.testing.assert_array_equal(got, want)
+    assert pair.nhat_BA_W[2] > 0.99  # the arm (A) is pushed up, away from the table top
