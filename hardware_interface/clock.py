@@ -3,10 +3,15 @@
 Both ``deploy`` and ``emulate`` run a fixed-period loop: cycle ``k`` is due at
 ``start + k * period`` on ``time.monotonic()`` (Linux ``CLOCK_MONOTONIC``, one clock shared
 by every process of the host). :class:`Pacer` sleeps until a cycle is due and records, per
-cycle, when it really began and how long its work took, so the cycle period, its jitter and
-the missed deadlines are measured where they happen rather than inferred. A late cycle is run
-at once (no cycle is skipped: simulated time stays tied to the cycle count, as with Drake's
-``Simulator.set_target_realtime_rate(1.0)``, which also catches up instead of skipping).
+cycle, when it was due, when it really began and how long its work took, so the cycle
+period, its jitter and the missed deadlines are measured where they happen rather than
+inferred. A late cycle is run at once. No cycle is ever skipped (simulated time stays tied
+to the cycle count); what a long stall does is the pacer's ``max_lag_s``: None catches up
+(runs the missed cycles back to back, as Drake's ``Simulator.set_target_realtime_rate``
+does: right for a simulated world, whose time must follow the wall clock), a number
+re-anchors the schedule once a cycle starts more than that late (the following cycles are
+due one period apart from it: right for a controller, which should not run a burst of ticks
+on stale measurements).
 
 Units: seconds everywhere; the statistics report milliseconds and say so in their names.
 """
@@ -38,19 +43,28 @@ class Pacer:
 
     Args:
         period_s: the cycle period [s].
+        max_lag_s: None: catch up after a stall; else re-anchor the schedule when a cycle
+            starts more than this late [s] (module docstring).
     """
 
-    def __init__(self, period_s: float):
+    def __init__(self, period_s: float, max_lag_s: float | None = None):
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s must be positive, got {period_s}")
+        if max_lag_s is not None and not max_lag_s >= 0.0:
+            raise ValueError(f"max_lag_s must be >= 0 or None, got {max_lag_s}")
         self.period_s = float(period_s)
+        self.max_lag_s = max_lag_s
         self.start_s: float | None = None
+        self.resyncs = 0
+        self._dues: list[float] = []
         self._starts: list[float] = []
         self._ends: list[float] = []
 
     def start(self, at: float | None = None) -> float:
         """Sets the instant of cycle 0 (default: now); returns it."""
         self.start_s = now() if at is None else float(at)
+        self.resyncs = 0
+        self._dues.clear()
         self._starts.clear()
         self._ends.clear()
         return self.start_s
@@ -63,10 +77,16 @@ class Pacer:
 
     def wait(self, k: int) -> float:
         """Sleeps until cycle ``k`` is due (not at all when late); returns the start time."""
-        remaining = self.due(k) - now()
+        due = self.due(k)
+        remaining = due - now()
         if remaining > 0.0:
             time.sleep(remaining)
         t = now()
+        if self.max_lag_s is not None and t - due > self.max_lag_s:
+            self.start_s += t - due  # this cycle is due now; the next one a period later
+            self.resyncs += 1
+            due = t
+        self._dues.append(due)
         self._starts.append(t)
         return t
 
@@ -82,9 +102,11 @@ class Pacer:
         return np.asarray(self._starts[:n]), np.asarray(self._ends[:n])
 
     def statistics(self) -> dict:
-        """:func:`cycle_statistics` of the cycles run so far."""
+        """:func:`cycle_statistics` of the cycles run so far, plus ``resyncs``."""
         starts, ends = self.records()
-        return cycle_statistics(starts, ends, self.period_s)
+        stats = cycle_statistics(starts, ends, self.period_s, self._dues[: starts.size])
+        stats["resyncs"] = self.resyncs
+        return stats
 
 
 def _percentiles_ms(values) -> dict:
@@ -98,18 +120,18 @@ def _percentiles_ms(values) -> dict:
     }
 
 
-def cycle_statistics(starts, ends, period_s: float) -> dict:
+def cycle_statistics(starts, ends, period_s: float, dues=None) -> dict:
     """Period, jitter and compute time of a run of cycles.
 
     Args:
         starts, ends: per cycle, when its work began and ended [s, monotonic], in order.
         period_s: the nominal period [s].
+        dues: per cycle, when it was due [s]; default ``starts[0] + k period_s``.
 
     Returns a JSON-ready dict: ``cycles``; ``period`` (p50/p99/max of ``diff(starts)``);
     ``jitter`` (the same of ``|diff(starts) - period_s|``); ``compute`` (``ends - starts``);
-    ``missed_deadlines``: cycles whose work ended after the next cycle was due (judged from
-    the first start, the same reference as :class:`Pacer`); ``late_starts``: cycles that began
-    more than half a period after they were due.
+    ``missed_deadlines``: cycles whose work ended after the next cycle was due;
+    ``late_starts``: cycles that began more than half a period after they were due.
     """
     starts = np.asarray(starts, float).reshape(-1)
     ends = np.asarray(ends, float).reshape(-1)
@@ -129,7 +151,8 @@ def cycle_statistics(starts, ends, period_s: float) -> dict:
         "late_starts": 0,
     }
     if n:
-        due = starts[0] + period_s * np.arange(n)
+        due = (starts[0] + period_s * np.arange(n) if dues is None
+               else np.asarray(dues, float).reshape(-1))
         out["missed_deadlines"] = int(np.sum(ends > due + period_s))
         out["late_starts"] = int(np.sum(starts > due + 0.5 * period_s))
     return out

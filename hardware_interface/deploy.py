@@ -9,17 +9,21 @@ machine, so a 1 ms controller cannot keep up in real time there, while 4 ms (the
 clients' cycle) leaves margin (``benchmarks/deploy_jitter.py`` measures it).
 
 Real time: cycle ``k`` is run when it is due on ``CLOCK_MONOTONIC``
-(:class:`hardware_interface.clock.Pacer`): ``Simulator.AdvanceTo((k + 1) * cycle_s)``
-processes the discrete updates at ``k * cycle_s`` (receive statuses, send one command,
-poll the tracker, one controller tick) and returns; a late cycle runs at once. The command
-sent at cycle ``k`` carries the torque the controller computed at cycle ``k - 1`` (its
-output is a state port), from the status received then: one cycle of latency.
+(:class:`hardware_interface.clock.Pacer`, its phase set just after a robot status arrives):
+``Simulator.AdvanceTo(k * cycle_s + 2 split)`` processes, back to back, the receive of the
+statuses and the tracker poll at ``k cycle_s - split``, the controller tick at ``k cycle_s``
+and the send of the command at ``k cycle_s + split`` (:func:`build_deployment`), and
+returns; a late cycle runs at once. So the torque computed from a status leaves in the same
+cycle and reaches the robot before its next cycle: one cycle from measurement to applied
+torque, as with the public LLI clients (the simulation has none: its controller reads the
+plant's state at its tick).
 
 Safety: ``LliRobot`` sends HOLD whenever the robot is unavailable (stale status, or the
 robot reports no power / brakes / stopped). Deploy reports every change of availability
 on stdout (``robot_unavailable`` with the age of the newest status in cycles and the mode of
 the command sent, ``robot_available``) and ends with ``robot_lost`` (exit code 3) after the
-robot has been unavailable for ``give_up_s``. At the end it sends STOP.
+robot has been unavailable for ``give_up_s``, or with ``robot_fault`` (exit code 3) at a
+joint-limit fault, which holding does not clear. At the end it sends STOP.
 
 Outputs in ``--out DIR``: ``metrics.json`` (``stereo_vs.metrics``; the task error uses the
 emulator's truth log, ``--truth FILE``, interpolated on the shared monotonic clock; without
@@ -47,7 +51,14 @@ from hardware_interface.emulator import parse_udp_url
 TRUTH_KEYS = ("p_W_target", "p_W_end_effector", "X_WCl", "R_ClB_true")
 _TRUTH_SIZES = {"p_W_target": 3, "p_W_end_effector": 3, "X_WCl": 12, "R_ClB_true": 9}
 
-#: ``robot_status`` / ``tracker_status`` entries printed in the summary.
+#: How long after a status arrives deploy's cycles begin [s] (scheduling wake-up margin).
+ARRIVAL_MARGIN_S = 2e-4
+
+#: A cycle later than this many cycles re-anchors deploy's schedule instead of running a
+#: burst of controller ticks on stale statuses (``clock.Pacer``); counted as ``resyncs``.
+MAX_LAG_CYCLES = 2
+
+#: Robot-side log keys and ports.
 ROBOT_LOGS = {"q": "tx90.position_measured", "v": "tx90.velocity_measured",
               "tau_measured": "tx90.torque_measured", "robot_status": "robot_status"}
 
@@ -67,13 +78,23 @@ class Deployment:
         self.receiver.close()
 
 
+def split_s(cycle_s: float) -> float:
+    """Simulated time between receiving, the controller's tick and sending [s]: 1/40 cycle.
+
+    The three run back to back in one wall-clock cycle; the offsets only order them."""
+    return cycle_s / 40.0
+
+
 def build_deployment(scenario, robot_address, tracker_bind, session_id: int,
                      cycle_s: float = 0.004, watchdog_cycles: int = 5,
                      tracker_source=None, *, allow_remote: bool = False) -> Deployment:
     """LliRobot + TrackerReceiver + controller, wired by name, with loggers.
 
     The receiver converts capture times from the shared monotonic clock (PROTOCOL.md
-    section 3) and polls at ``cycle_s``.
+    section 3). Per cycle ``k``: the receiver polls and ``LliRobot`` receives at
+    ``k cycle_s - split``, the controller ticks at ``k cycle_s``, ``LliRobot`` sends at
+    ``k cycle_s + split`` (:func:`split_s`): the torque computed from a status leaves in the
+    same cycle.
     """
     from pydrake.systems.framework import DiagramBuilder
     from pydrake.systems.primitives import LogVectorOutput
@@ -84,12 +105,13 @@ def build_deployment(scenario, robot_address, tracker_bind, session_id: int,
     from stereo_vs.simulation import CONTROLLER_LOGS, WIRED_PORTS
 
     controller = make_controller(scenario)
+    split = split_s(cycle_s)
     lli = LliRobot(robot_address, session_id, cycle_s=cycle_s, watchdog_cycles=watchdog_cycles,
-                   allow_remote=allow_remote)
+                   split_s=split, allow_remote=allow_remote)
     try:
         receiver = TrackerReceiver(tracker_bind, session_id, period_s=cycle_s,
                                    tracker_address=tracker_source, capture_clock="monotonic",
-                                   allow_remote=allow_remote)
+                                   offset_s=cycle_s - split, allow_remote=allow_remote)
     except (OSError, ValueError):
         lli.close()
         raise
@@ -182,11 +204,12 @@ def _counters(status: dict) -> dict:
 
 
 def run(args, scenario, out=sys.stdout) -> int:
-    """``stereo-vs deploy``: returns 0 (done), 1 (robot never came up), 3 (robot lost)."""
+    """``stereo-vs deploy``: returns 0 (done), 1 (robot never came up), 3 (robot lost or
+    joint-limit fault)."""
     from pydrake.systems.analysis import Simulator
 
     from hardware_interface.lli_robot import ROBOT_STATUS, robot_status_dict
-    from hardware_interface.protocol import Mode
+    from hardware_interface.protocol import Mode, StatusFlag
     from hardware_interface.tracker_receiver import tracker_status_dict
     from stereo_vs.metrics import compute_metrics
     from stereo_vs.simulation import collect_log
@@ -215,15 +238,21 @@ def run(args, scenario, out=sys.stdout) -> int:
         if not lli.wait_for_robot(lli_context, timeout_s=args.wait):
             _emit(out, "robot_not_available", waited_s=args.wait)
             return 1
-        pacer = clock.Pacer(cycle_s)
-        start = pacer.start()
+        # Start the cycles just after a status arrives: the robot sends at the start of its
+        # cycle, so the command computed from it arrives before the robot's next cycle (one
+        # cycle from measurement to applied torque, as with the public LLI clients). Both
+        # ends pace on CLOCK_MONOTONIC with the same period, so the phase holds.
+        lli.wait_for_status_datagram(2.0 * cycle_s)
+        pacer = clock.Pacer(cycle_s, max_lag_s=MAX_LAG_CYCLES * cycle_s)
+        start = pacer.start(clock.now() + ARRIVAL_MARGIN_S)
         _emit(out, "start", monotonic_s=start)
         events, code = [], 0
         available, unavailable_since = True, None
         n_cycles = int(round(duration / cycle_s))
+        split = split_s(cycle_s)
         for k in range(n_cycles):
             pacer.wait(k)
-            simulator.AdvanceTo((k + 1) * cycle_s)
+            simulator.AdvanceTo(k * cycle_s + 2.0 * split)
             pacer.done()
             status = status_port.Eval(lli_context)
             now_available = status[ROBOT_STATUS["available"]] > 0.5
@@ -240,9 +269,16 @@ def run(args, scenario, out=sys.stdout) -> int:
                 events.append(event)
                 _emit(out, **event)
                 unavailable_since = None if available else k * cycle_s
-            if unavailable_since is not None and k * cycle_s - unavailable_since >= args.give_up:
-                event = {"event": "robot_lost", "cycle": k, "t": k * cycle_s,
-                         "unavailable_for_s": k * cycle_s - unavailable_since}
+            lost = (unavailable_since is not None
+                    and k * cycle_s - unavailable_since >= args.give_up)
+            joint_limit = int(status[ROBOT_STATUS["flags"]]) & StatusFlag.FAULT_JOINT_LIMIT
+            if lost or joint_limit:
+                # A joint-limit fault does not clear by holding: the arm must be moved out of
+                # the limit by other means, so the session ends.
+                event = {"event": "robot_lost" if lost else "robot_fault", "cycle": k,
+                         "t": k * cycle_s, "flags": int(status[ROBOT_STATUS["flags"]]),
+                         "unavailable_for_s": (0.0 if unavailable_since is None
+                                               else k * cycle_s - unavailable_since)}
                 events.append(event)
                 _emit(out, **event)
                 code = 3
@@ -263,7 +299,8 @@ def run(args, scenario, out=sys.stdout) -> int:
         monotonic_of_t = np.interp(log["t"], cycle_times, starts) if starts.size else log["t"]
         truth = None
         if args.truth is not None:
-            truth = load_truth(args.truth, args.session, args.truth_wait)
+            # The emulator writes its truth after the STOP; a lost robot may never write it.
+            truth = load_truth(args.truth, args.session, args.truth_wait if code == 0 else 0.0)
             if truth is None:
                 _emit(out, "truth_missing", path=str(args.truth))
         merge_truth(log, monotonic_of_t, truth)

@@ -33,6 +33,7 @@ before the updates at t, so the command is sent inside the update that computed 
 from __future__ import annotations
 
 import math
+import select
 import time
 
 import numpy as np
@@ -128,15 +129,23 @@ class LliRobot(EndpointOwner, LeafSystem):
         watchdog_cycles: a status older than this many cycles makes the robot unavailable.
         torque_limit: per-joint limits [N m], default the TX90's.
         bind: local ``(host, port)`` of the socket.
+        split_s: 0: one event per cycle at ``k * cycle_s`` receives then sends. > 0: the
+            cycle is split around the controller's tick at ``k * cycle_s``: receive at
+            ``k * cycle_s - split_s``, send at ``k * cycle_s + split_s`` [s], so the
+            controller computes from the status just received and its torque leaves in the
+            same cycle (``deploy``), instead of one cycle later each way.
         allow_remote: required for a robot that is not on 127.0.0.0/8.
     """
 
     def __init__(self, robot_address: Address, session_id: int, cycle_s: float = 0.004,
                  watchdog_cycles: int = 5, torque_limit=protocol.TX90_TORQUE_LIMIT,
-                 bind: Address = ("127.0.0.1", 0), *, allow_remote: bool = False):
+                 bind: Address = ("127.0.0.1", 0), *, split_s: float = 0.0,
+                 allow_remote: bool = False):
         super().__init__()
         if not (math.isfinite(cycle_s) and cycle_s > 0.0):
             raise ValueError(f"cycle_s must be positive, got {cycle_s}")
+        if not (math.isfinite(split_s) and 0.0 <= split_s < 0.5 * cycle_s):
+            raise ValueError(f"split_s must be in [0, cycle_s / 2), got {split_s}")
         if int(watchdog_cycles) != watchdog_cycles or watchdog_cycles < 1:
             raise ValueError(f"watchdog_cycles must be an integer >= 1, got {watchdog_cycles}")
         self._torque_limit = protocol.check_torque_limit_values(torque_limit)
@@ -158,7 +167,12 @@ class LliRobot(EndpointOwner, LeafSystem):
         self.DeclareStateOutputPort("tx90.velocity_measured", self._v)
         self.DeclareStateOutputPort("tx90.torque_measured", self._tau)
         self.DeclareStateOutputPort("robot_status", self._status)
-        self.DeclarePeriodicDiscreteUpdateEvent(self._cycle_s, 0.0, self._cycle)
+        if split_s == 0.0:
+            self.DeclarePeriodicDiscreteUpdateEvent(self._cycle_s, 0.0, self._cycle)
+        else:
+            self.DeclarePeriodicDiscreteUpdateEvent(self._cycle_s, self._cycle_s - split_s,
+                                                    self._receive_event)
+            self.DeclarePeriodicDiscreteUpdateEvent(self._cycle_s, split_s, self._send_event)
 
         # The external resource (see the module docstring); opened last so that a bad
         # argument above leaves no socket behind.
@@ -175,8 +189,24 @@ class LliRobot(EndpointOwner, LeafSystem):
     def _cycle(self, context, discrete_state):
         self._run_cycle(context, discrete_state, torque_allowed=True)
 
+    def _receive_event(self, context, discrete_state):
+        status = context.get_discrete_state(self._status).value().copy()
+        self._receive(status, discrete_state)
+        discrete_state.set_value(self._status, status)
+
+    def _send_event(self, context, discrete_state):
+        status = context.get_discrete_state(self._status).value().copy()
+        self._send(context, status, torque_allowed=True)
+        discrete_state.set_value(self._status, status)
+
     def _run_cycle(self, context, discrete_state, torque_allowed: bool):
         status = context.get_discrete_state(self._status).value().copy()
+        self._receive(status, discrete_state)
+        self._send(context, status, torque_allowed)
+        discrete_state.set_value(self._status, status)
+
+    def _receive(self, status, discrete_state) -> None:
+        """Half 1 of a cycle: drain and screen the statuses, update the watchdog."""
         S = ROBOT_STATUS
 
         # 1. Receive: every pending status, newest valid one wins.
@@ -205,7 +235,11 @@ class LliRobot(EndpointOwner, LeafSystem):
         status[S["age_cycles"]] = age
         status[S["available"]] = float(available)
 
-        # 3. Send one command.
+    def _send(self, context, status, torque_allowed: bool) -> None:
+        """Half 2 of a cycle: send one command (HOLD unless the robot is available)."""
+        S = ROBOT_STATUS
+        sequence = int(status[S["command_sequence"]]) + 1
+        available = status[S["available"]] > 0.5
         port = self._torque_commanded
         connected = torque_allowed and port.HasValue(context)
         torque_input = port.Eval(context) if connected else None
@@ -218,7 +252,12 @@ class LliRobot(EndpointOwner, LeafSystem):
         status[S["command_mode"]] = float(mode)
         status[S["non_finite_torque_inputs"]] += non_finite
         status[S["saturated_torque_inputs"]] += saturated
-        discrete_state.set_value(self._status, status)
+
+    def wait_for_status_datagram(self, timeout_s: float) -> bool:
+        """Blocks until a datagram is readable on the socket (not consuming it); False after
+        ``timeout_s``. ``deploy`` uses it to start its cycles just after the robot's."""
+        ready, _, _ = select.select([self._endpoint.fileno()], [], [], max(0.0, timeout_s))
+        return bool(ready)
 
     def wait_for_robot(self, context, timeout_s: float = 1.0) -> bool:
         """Before simulating: HOLD-only cycles at wall-clock pace until the robot answers.

@@ -77,12 +77,14 @@ class TrackerReceiver(EndpointOwner, LeafSystem):
         tracker_address: the only sender accepted, or None for any sender.
         capture_clock: ``simulator`` (pass capture times through) or ``monotonic``
             (convert from the shared monotonic clock, module docstring).
+        offset_s: time of the first poll [s] (``deploy`` polls just before each controller
+            tick, like ``LliRobot``'s ``split_s``).
         allow_remote: required to bind to anything but 127.0.0.0/8.
     """
 
     def __init__(self, bind: Address, session_id: int, period_s: float = 0.001,
                  tracker_address: Address | None = None, *, capture_clock: str = "simulator",
-                 allow_remote: bool = False):
+                 offset_s: float = 0.0, allow_remote: bool = False):
         super().__init__()
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s must be positive, got {period_s}")
@@ -100,7 +102,9 @@ class TrackerReceiver(EndpointOwner, LeafSystem):
             self.DeclareStateOutputPort(measurement.port_name(marker), self._markers[marker])
         self._status = self.DeclareDiscreteState(len(TRACKER_STATUS_FIELDS))
         self.DeclareStateOutputPort("tracker_status", self._status)
-        self.DeclarePeriodicDiscreteUpdateEvent(float(period_s), 0.0, self._poll)
+        if not (math.isfinite(offset_s) and 0.0 <= offset_s < period_s):
+            raise ValueError(f"offset_s must be in [0, period_s), got {offset_s}")
+        self.DeclarePeriodicDiscreteUpdateEvent(float(period_s), float(offset_s), self._poll)
         # The external resource; opened last so that a bad argument leaves no socket behind.
         self._endpoint = UdpEndpoint(bind, allow_remote=allow_remote)
 
