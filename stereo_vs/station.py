@@ -38,8 +38,9 @@ from pydrake.systems.primitives import Demultiplexer
 
 from stereo_vs import measurement
 from stereo_vs.robot import tx90
-from stereo_vs.scenario import IntrinsicsConfig, Scenario, ScenarioError
+from stereo_vs.scenario import IntrinsicsConfig, Scenario
 from stereo_vs.systems.actuator import Tx90Actuator
+from stereo_vs.systems.rendered_cameras import add_rendered_cameras
 from stereo_vs.systems.stereo_cameras import PinholeStereoCameras
 from stereo_vs.systems.world_motion import RigMotion, TargetMotion
 from stereo_vs.vision.projection import PinholeIntrinsics, StereoRig
@@ -204,22 +205,24 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
     )
     builder.Connect(plant.get_body_poses_output_port(), marker.get_input_port())
 
-    # The cameras (30 ms, true intrinsics, seeded noise).
+    # The cameras (30 ms): pinhole projection of the true points (seeded noise, dropouts), or
+    # rendered images (RgbdSensor, VTK) and an OpenCV colour-blob tracker; same output ports.
     c = scenario.cameras
-    if c.kind != "pinhole":
-        raise ScenarioError(f"cameras.kind {c.kind!r} is not available yet (use 'pinhole')")
-    cameras = builder.AddNamedSystem(
-        "cameras",
-        PinholeStereoCameras(
-            rig, period_s=c.period_s, latency_s=c.latency_s,
-            pixel_noise_std_px=c.pixel_noise_std_px,
-            dropout_probability=c.dropout_probability, seed=scenario.seed,
-        ),
-    )
-    builder.Connect(target_motion.GetOutputPort("p_W_target_visible"),
-                    cameras.GetInputPort("p_W_target"))
-    builder.Connect(marker.get_output_port(), cameras.GetInputPort("p_W_end_effector"))
-    builder.Connect(rig_motion.GetOutputPort("X_WCl"), cameras.GetInputPort("X_WCl"))
+    if c.kind == "pinhole":
+        cameras = builder.AddNamedSystem(
+            "cameras",
+            PinholeStereoCameras(
+                rig, period_s=c.period_s, latency_s=c.latency_s,
+                pixel_noise_std_px=c.pixel_noise_std_px,
+                dropout_probability=c.dropout_probability, seed=scenario.seed,
+            ),
+        )
+        builder.Connect(target_motion.GetOutputPort("p_W_target_visible"),
+                        cameras.GetInputPort("p_W_target"))
+        builder.Connect(marker.get_output_port(), cameras.GetInputPort("p_W_end_effector"))
+        builder.Connect(rig_motion.GetOutputPort("X_WCl"), cameras.GetInputPort("X_WCl"))
+    else:
+        cameras = add_rendered_cameras(builder, scene_graph, rig_motion.frame_id(), rig, c)
 
     truth_R = builder.AddNamedSystem("truth_orientation", TrueOrientation(X_WB))
     builder.Connect(rig_motion.GetOutputPort("X_WCl"), truth_R.get_input_port())

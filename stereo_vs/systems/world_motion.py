@@ -23,6 +23,8 @@ from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
 from stereo_vs import trajectories
 
+_HIDDEN_OFFSET_M = np.array([0.0, 0.0, -100.0])
+
 
 def _register_box(scene_graph, source_id, frame_id, name, size, rgba, X_FG=None, label=None):
     geometry_id = scene_graph.RegisterGeometry(
@@ -51,7 +53,8 @@ class TargetMotion(LeafSystem):
 
     ``p_W_target`` [m] is the truth (for metrics). ``p_W_target_visible`` is the same point, or
     NaN while the target is occluded (the cameras turn a NaN point into an invalid
-    measurement: that is how occlusions reach the pinhole cameras).
+    measurement: that is how occlusions reach the pinhole cameras). While occluded the cube's
+    geometry is moved 100 m down, out of the rendered cameras' view.
     """
 
     def __init__(self, scene_graph, target_config, seed=0):
@@ -127,9 +130,14 @@ class TargetMotion(LeafSystem):
         output.SetFromVector(np.full(3, np.nan) if hidden else self._position_cache.Eval(context))
 
     def _calc_pose(self, context, output):
+        # While occluded the cube's geometry is moved far out of every camera's view, so the
+        # rendered cameras lose it exactly as the pinhole cameras do (and Meshcat shows it gone).
+        p = self._position_cache.Eval(context)
+        if self.occluded(context.get_time()):
+            p = p + _HIDDEN_OFFSET_M
         poses = output.get_mutable_value()
         poses.clear()
-        poses.set_value(self._frame_id, RigidTransform(self._position_cache.Eval(context)))
+        poses.set_value(self._frame_id, RigidTransform(p))
 
 
 def _transitions_done(t: float, keyframes) -> bool:

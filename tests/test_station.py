@@ -1,0 +1,89 @@
+"""The station: its interface (the hardware's names), its truth ports, and both camera kinds."""
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from stereo_vs import measurement
+from stereo_vs.robot import tx90
+from stereo_vs.scenario import load_scenario
+from stereo_vs.station import make_station
+from stereo_vs.trajectories import look_at_rotation
+from stereo_vs.vision.projection import project_points, transform_points
+
+SMALL_CAMERAS = [
+    "cameras.left={fx: 600, fy: 600, cx: 320, cy: 240, width: 640, height: 480}",
+    "cameras.right={fx: 600, fy: 600, cx: 320, cy: 240, width: 640, height: 480}",
+]
+
+
+def _ports(system, kind):
+    n = system.num_input_ports() if kind == "in" else system.num_output_ports()
+    get = system.get_input_port if kind == "in" else system.get_output_port
+    return {get(i).get_name(): get(i).size() for i in range(n)
+            if get(i).get_data_type().name == "kVectorValued"}
+
+
+@pytest.mark.parametrize("kind", ["pinhole", "rendered"])
+def test_station_interface_is_the_same_for_both_camera_kinds(kind):
+    station = make_station(load_scenario("tx90_circle", [f"cameras.kind={kind}", *SMALL_CAMERAS]))
+    assert _ports(station.diagram, "in") == {"tx90.torque_commanded": 6}
+    outputs = _ports(station.diagram, "out")
+    for name, size in (("tx90.position_measured", 6), ("tx90.velocity_measured", 6),
+                       ("tx90.torque_measured", 6), ("truth.p_W_target", 3),
+                       ("truth.p_W_end_effector", 3), ("truth.X_WCl", 12), ("truth.R_ClB", 9)):
+        assert outputs[name] == size
+    for m in measurement.MARKERS:
+        assert outputs[measurement.port_name(m)] == measurement.SIZE
+
+
+@pytest.mark.parametrize("kind", ["pinhole", "rendered"])
+def test_station_cameras_see_both_markers_where_the_truth_projects(kind):
+    # The target 15 cm from the marker: on the circle's start point the cube would hide it.
+    s = load_scenario("tx90_circle", [f"cameras.kind={kind}", "cameras.pixel_noise_std_px=0",
+                                      "target.kind=static",
+                                      "target.static_position=[0, -0.75, 0.5]",
+                                      *SMALL_CAMERAS])
+    station = make_station(s)
+    d = station.diagram
+    simulator = Simulator(d)
+    context = simulator.get_mutable_context()
+    # Hold the arm up with its own gravity torque so it does not sag between frames.
+    plant = station.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    d.GetInputPort("tx90.torque_commanded").FixValue(
+        context, -plant.CalcGravityGeneralizedForces(plant_context))
+    simulator.AdvanceTo(0.031)  # one capture at t = 0.03
+    pose = s.cameras.rig_poses[0]
+    R_WCl = look_at_rotation(pose.position, pose.look_at, pose.roll_deg)
+    for m, truth in (("target", "truth.p_W_target"), ("end_effector", "truth.p_W_end_effector")):
+        vector = d.GetOutputPort(measurement.port_name(m)).Eval(context)
+        pixels, valid, t = measurement.unpack(vector)
+        assert valid.all(), m
+        np.testing.assert_allclose(t, 0.03)
+        p_W = d.GetOutputPort(truth).Eval(context)
+        p_Cl = transform_points(R_WCl.T, -R_WCl.T @ np.asarray(pose.position), p_W)
+        expected, _ = project_points(station.rig.left, p_Cl)  # one point in, (2,) out
+        # Pinhole: exact projection (noise off; the target moved < 1 mm in the 1 ms since the
+        # capture). Rendered: the blob centroid of a cube / shaded sphere, within 1 px.
+        tolerance = 0.05 if kind == "pinhole" else 1.0
+        np.testing.assert_allclose(pixels[0], expected, atol=tolerance)
+
+
+def test_marker_truth_is_the_forward_kinematics_of_the_marker_frame():
+    s = load_scenario("tx90_circle")
+    station = make_station(s)
+    context = station.diagram.CreateDefaultContext()
+    plant = station.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    X_WM = plant.CalcRelativeTransform(plant_context, plant.world_frame(),
+                                       plant.GetFrameByName(tx90.MARKER_FRAME))
+    np.testing.assert_allclose(
+        station.diagram.GetOutputPort("truth.p_W_end_effector").Eval(context),
+        X_WM.translation(), atol=1e-12)
+    # The truth R_ClB is R_ClW R_WB.
+    pose = s.cameras.rig_poses[0]
+    R_WCl = look_at_rotation(pose.position, pose.look_at, pose.roll_deg)
+    R_ClB = R_WCl.T @ station.X_WB.rotation().matrix()
+    np.testing.assert_allclose(
+        station.diagram.GetOutputPort("truth.R_ClB").Eval(context), R_ClB.ravel(), atol=1e-12)
