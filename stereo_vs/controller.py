@@ -47,9 +47,15 @@ from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
 from stereo_vs import measurement
 from stereo_vs.robot import regressor as robot_regressor
 from stereo_vs.robot import tx90
+from stereo_vs.robot.controller_scene import (
+    make_controller_scene,
+    obstacles_in_base,
+    table_in_base,
+)
 from stereo_vs.scenario import Scenario, ScenarioError
 from stereo_vs.station import base_pose, intrinsics_from_config, rig_extrinsics
 from stereo_vs.systems.adaptive_controller import AdaptiveRegressorController
+from stereo_vs.systems.constraint_forces import ConstraintForces
 from stereo_vs.systems.end_effector_kinematics import EndEffectorKinematics
 from stereo_vs.systems.orientation_estimator import OrientationEstimator
 from stereo_vs.systems.sliding_mode_reference import SlidingModeReference
@@ -268,8 +274,18 @@ def make_controller(scenario: Scenario) -> Controller:
     out = builder.AddNamedSystem("torque_output", TorqueOutput(limit, period_s=h))
     builder.Connect(adaptive.GetOutputPort("tau_servo"), out.GetInputPort("tau_servo"))
     builder.Connect(wrist.GetOutputPort("tau_wrist"), out.GetInputPort("tau_wrist"))
-    zero = builder.AddNamedSystem("no_constraint_forces", ConstantVectorSource(np.zeros(6)))
-    builder.Connect(zero.get_output_port(), out.GetInputPort("tau_constraint"))
+    # Section IV constraint forces on the controller's own model and scene (obstacles and the
+    # table in B: the robot's mounting X_WB is calibrated, unlike the camera). When disabled
+    # the input stays unconnected, which TorqueOutput reads as zero.
+    forces = None
+    if c.constraints.enabled:
+        X_WB = base_pose(scenario)
+        table_B = table_in_base(scenario.table, X_WB) if scenario.table.enabled else None
+        scene = make_controller_scene(c.knowledge.mass_scale,
+                                      obstacles_in_base(scenario.obstacles, X_WB), table_B)
+        forces = builder.AddNamedSystem("constraint_forces",
+                                        ConstraintForces(scene, c.constraints, period_s=h))
+        builder.Connect(forces.GetOutputPort("tau_constraint"), out.GetInputPort("tau_constraint"))
 
     builder.Connect(ekf["target"].GetOutputPort("estimate_status"),
                     sup.GetInputPort("target_estimate_status"))
@@ -285,6 +301,10 @@ def make_controller(scenario: Scenario) -> Controller:
     for index, split, port in ((q_index, q_split, "q"), (v_index, v_split, "qdot")):
         builder.ConnectInput(index, split.get_input_port())
         builder.ConnectInput(index, wrist.GetInputPort(port))
+    if forces is not None:
+        builder.ConnectInput(q_index, forces.GetInputPort("q"))
+        builder.ConnectInput(v_index, forces.GetInputPort("v"))
+        builder.ExportOutput(forces.GetOutputPort("constraint_status"), "constraint_status")
     for m in measurement.MARKERS:
         name = measurement.port_name(m)
         index = builder.ExportInput(ekf[m].GetInputPort(name), name)

@@ -16,6 +16,7 @@ p_W_target             (N, 3)    true target position [m, world]
 p_W_end_effector       (N, 3)    true marker position [m, world]
 X_WCl                  (N, 12)   true left-camera pose: R row-major (9), p (3)
 R_ClB_true             (N, 9)    true R_Cl^b, row-major
+clearance              (N, 4)    true min obstacle / self / table distance [m], elbow [deg]
 R_ClB_estimate         (N, 9)    the controller's Kabsch estimate, row-major
 X_s, X_s_desired       (N, 3)    end-effector / target in the 3D visual space [px]
 S_s_delta              (N, 3)    the visual error surface (eq. 21) [px/s]
@@ -52,6 +53,7 @@ STATION_LOGS = {
     "p_W_end_effector": "truth.p_W_end_effector",
     "X_WCl": "truth.X_WCl",
     "R_ClB_true": "truth.R_ClB",
+    "clearance": "truth.clearance",
 }
 CONTROLLER_LOGS = {
     "tau_commanded": "tx90.torque_commanded",
@@ -98,6 +100,9 @@ def build_simulation(scenario: Scenario, meshcat=None) -> Simulation:
         loggers[key] = LogVectorOutput(s.GetOutputPort(port), builder, scenario.log_period_s)
     for key, port in CONTROLLER_LOGS.items():
         loggers[key] = LogVectorOutput(c.GetOutputPort(port), builder, scenario.log_period_s)
+    if c.HasOutputPort("constraint_status"):  # only with the constraint forces enabled
+        loggers["constraint_status"] = LogVectorOutput(
+            c.GetOutputPort("constraint_status"), builder, scenario.log_period_s)
     diagram = builder.Build()
     diagram.set_name(f"simulation:{scenario.name}")
     visualizer = None

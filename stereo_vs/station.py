@@ -19,9 +19,12 @@ reads any of it except through the ports below, which are the same on the real r
     - truth.p_W_end_effector
     - truth.X_WCl
     - truth.R_ClB
+    - truth.clearance
     - query_object
 
-Units: rad, rad/s, N m, px, m. ``truth.*`` ports exist for logging and metrics only.
+Units: rad, rad/s, N m, px, m. ``truth.*`` ports exist for logging and metrics only;
+``truth.clearance`` is [min obstacle distance, min self distance, min table clearance (m),
+elbow margin (deg)] of the true arm (``ClearanceMonitor``).
 """
 
 from __future__ import annotations
@@ -38,8 +41,10 @@ from pydrake.systems.primitives import Demultiplexer
 
 from stereo_vs import measurement
 from stereo_vs.robot import tx90
+from stereo_vs.robot.controller_scene import add_obstacles
 from stereo_vs.scenario import IntrinsicsConfig, Scenario
 from stereo_vs.systems.actuator import Tx90Actuator
+from stereo_vs.systems.clearance_monitor import ClearanceMonitor
 from stereo_vs.systems.rendered_cameras import add_rendered_cameras
 from stereo_vs.systems.stereo_cameras import PinholeStereoCameras
 from stereo_vs.systems.world_motion import RigMotion, TargetMotion
@@ -172,6 +177,7 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
     X_WB = base_pose(scenario)
     model = tx90.add_tx90(plant, X_WB=X_WB)
     add_table(plant, scenario.table)
+    add_obstacles(plant, scenario.obstacles)
     plant.Finalize()
     plant.SetDefaultPositions(model, np.radians(r.q_initial_deg))
 
@@ -224,6 +230,15 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
     else:
         cameras = add_rendered_cameras(builder, scene_graph, rig_motion.frame_id(), rig, c)
 
+    # True clearances (obstacles, self, table, elbow) for metrics; evaluated at log rate only.
+    clearance = builder.AddNamedSystem(
+        "clearance_monitor",
+        ClearanceMonitor(plant, scene_graph, model,
+                         table_top_z=scenario.table.top_z if scenario.table.enabled else None),
+    )
+    builder.Connect(scene_graph.get_query_output_port(), clearance.GetInputPort("query_object"))
+    builder.Connect(state_split.get_output_port(0), clearance.GetInputPort("q"))
+
     truth_R = builder.AddNamedSystem("truth_orientation", TrueOrientation(X_WB))
     builder.Connect(rig_motion.GetOutputPort("X_WCl"), truth_R.get_input_port())
 
@@ -239,6 +254,7 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
     builder.ExportOutput(marker.get_output_port(), "truth.p_W_end_effector")
     builder.ExportOutput(rig_motion.GetOutputPort("X_WCl_vector"), "truth.X_WCl")
     builder.ExportOutput(truth_R.get_output_port(), "truth.R_ClB")
+    builder.ExportOutput(clearance.GetOutputPort("clearance"), "truth.clearance")
     builder.ExportOutput(scene_graph.get_query_output_port(), "query_object")
 
     if meshcat is not None:
