@@ -60,6 +60,18 @@ METRIC_KEYS = (
     "sim_time_s",
     "wall_time_s",
     "realtime_factor",
+    "min_obstacle_distance_m",
+    "min_self_distance_m",
+    "min_table_clearance_m",
+    "min_elbow_margin_deg",
+)
+
+#: ``clearance`` log columns (the station's ``truth.clearance``) -> metric keys.
+CLEARANCE_KEYS = (
+    "min_obstacle_distance_m",
+    "min_self_distance_m",
+    "min_table_clearance_m",
+    "min_elbow_margin_deg",
 )
 
 
@@ -193,6 +205,24 @@ def nan_detected(log: dict) -> bool:
     return bool(status.shape[0] > 0 and status[-1, _NONFINITE] > 0)
 
 
+def clearance_minima(log: dict) -> dict:
+    """The run's minimum of each true clearance; None where nothing was measured.
+
+    The monitor reports +inf when there is nothing to measure (no obstacle, no table): that
+    is ``None`` here, never a number.
+    """
+    values = log.get("clearance")
+    if values is None:
+        return dict.fromkeys(CLEARANCE_KEYS)
+    values = np.asarray(values, float).reshape(-1, len(CLEARANCE_KEYS))
+    out = {}
+    for k, key in enumerate(CLEARANCE_KEYS):
+        column = values[:, k]
+        column = column[~np.isnan(column)]
+        out[key] = _finite_or_none(np.min(column)) if column.size else None
+    return out
+
+
 def compute_metrics(log: dict, scenario, wall_time_s: float, sim_time_s: float | None = None
                     ) -> dict:
     """The metrics of one run (``docs/metrics.md``), JSON-serialisable, never NaN.
@@ -270,5 +300,6 @@ def compute_metrics(log: dict, scenario, wall_time_s: float, sim_time_s: float |
         "sim_time_s": float(sim_time_s),
         "wall_time_s": wall,
         "realtime_factor": float(sim_time_s) / wall if wall > 0 else None,
+        **clearance_minima(log),
     }
     return metrics

@@ -289,3 +289,15 @@ def test_controller_keys_match_the_simulation_loggers():
     simulation = pytest.importorskip("stereo_vs.simulation", exc_type=ImportError,
                                      reason="stereo_vs.simulation needs stereo_vs.controller")
     assert set(metrics.CONTROLLER_OUTPUT_KEYS) == set(simulation.CONTROLLER_LOGS)
+
+
+def test_clearance_minima_are_the_runs_minimum_and_none_when_unmeasured():
+    from stereo_vs.metrics import clearance_minima
+
+    log = {"clearance": np.array([[0.3, 0.2, np.inf, 40.0],
+                                  [0.1, 0.25, np.inf, 35.0],
+                                  [0.2, np.nan, np.inf, 50.0]])}
+    m = clearance_minima(log)
+    assert m == {"min_obstacle_distance_m": 0.1, "min_self_distance_m": 0.2,
+                 "min_table_clearance_m": None, "min_elbow_margin_deg": 35.0}
+    assert set(clearance_minima({}).values()) == {None}
