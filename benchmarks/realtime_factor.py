@@ -10,7 +10,7 @@ time twice:
   ``camera_chain.ExclusiveTimer`` (exclusive time: nested upstream callbacks reached through
   ``Eval`` are subtracted) but with CPU time, reported per system name as microseconds per
   1 ms tick and calls per tick. Whatever is not in a Python callback (plant, SceneGraph,
-  Drake's framework, the port lambdas) is ``other_us_per_tick`` (timed run's CPU time per
+  Drake's framework, callbacks named otherwise) is ``other_us_per_tick`` (timed CPU time per
   tick minus the callbacks).
 
 Target (ISSUE): real-time factor >= 2.0 on this 2-core machine. Provisional: 2 shared

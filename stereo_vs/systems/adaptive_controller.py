@@ -108,7 +108,7 @@ class AdaptiveRegressorController(LeafSystem):
         self.DeclareVectorOutputPort(
             "tau_servo",
             3,
-            lambda context, output: output.SetFromVector(self._cache.Eval(context)["tau"]),
+            self._calc_tau_servo,
             {self._cache.ticket()},
         )
         self.DeclareStateOutputPort("Theta_hat", self._theta_index)
@@ -118,6 +118,9 @@ class AdaptiveRegressorController(LeafSystem):
     def period_s(self) -> float:
         """The update period [s]."""
         return self._period_s
+
+    def _calc_tau_servo(self, context, output):
+        output.SetFromVector(self._cache.Eval(context)["tau"])
 
     def _calc_law(self, context, value):
         u = {name: port.Eval(context) for name, port in self._inputs.items()}

@@ -5,6 +5,8 @@ The math is in :mod:`stereo_vs.control.sliding_mode`; this file only wires ports
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
@@ -126,9 +128,7 @@ class SlidingModeReference(LeafSystem):
             self.DeclareVectorOutputPort(
                 name,
                 size,
-                lambda context, output, key=name: output.SetFromVector(
-                    self._cache.Eval(context)[key]
-                ),
+                functools.partial(self._calc_output, name),
                 {self._cache.ticket()},
             )
 
@@ -154,6 +154,9 @@ class SlidingModeReference(LeafSystem):
         x[_S_S_T0] = S_s if np.all(np.isfinite(S_s)) else 0.0
         x[_PREVIOUS_MODE] = float(mode)
         return x
+
+    def _calc_output(self, key, context, output):
+        output.SetFromVector(self._cache.Eval(context)[key])
 
     def _calc_all(self, context, value):
         u = {name: port.Eval(context) for name, port in self._inputs.items()}

@@ -77,7 +77,7 @@ class TargetMotion(LeafSystem):
             "p_W_target",
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(np.zeros(3)),
-                calc=lambda context, value: value.set_value(self.position(context.get_time())),
+                calc=self._calc_position_cache,
             ),
             {self.time_ticket()},
         )
@@ -121,6 +121,9 @@ class TargetMotion(LeafSystem):
 
     def occluded(self, t: float) -> bool:
         return any(start <= t < end for start, end in self._occlusions)
+
+    def _calc_position_cache(self, context, value):
+        value.set_value(self.position(context.get_time()))
 
     def _calc_position(self, context, output: BasicVector):
         output.SetFromVector(self._position_cache.Eval(context))
@@ -206,7 +209,7 @@ class RigMotion(LeafSystem):
             "X_WCl",
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(RigidTransform()),
-                calc=lambda context, value: value.set_value(self.pose(context.get_time())),
+                calc=self._calc_pose_cache,
             ),
             {self.time_ticket()},
         )
@@ -248,6 +251,9 @@ class RigMotion(LeafSystem):
                 return X_WCl
         R, p = trajectories.rig_pose(t, self._keyframes)
         return RigidTransform(RotationMatrix(R), p)
+
+    def _calc_pose_cache(self, context, value):
+        value.set_value(self.pose(context.get_time()))
 
     def _calc_X_WCl(self, context, output):
         output.set_value(self._pose_cache.Eval(context))

@@ -60,7 +60,7 @@ class WristHold(LeafSystem):
         )
         self.DeclareVectorOutputPort(
             "tau_wrist", 3,
-            lambda context, output: output.SetFromVector(self._cache.Eval(context)["tau"]),
+            self._calc_tau_wrist,
             {self._cache.ticket()},
         )
 
@@ -68,6 +68,9 @@ class WristHold(LeafSystem):
     def period_s(self) -> float:
         """The update period [s]."""
         return self._period_s
+
+    def _calc_tau_wrist(self, context, output):
+        output.SetFromVector(self._cache.Eval(context)["tau"])
 
     def _calc(self, context, value):
         q = self._q.Eval(context)[self._joints]
