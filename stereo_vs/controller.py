@@ -60,6 +60,7 @@ from stereo_vs.systems.end_effector_kinematics import EndEffectorKinematics
 from stereo_vs.systems.orientation_estimator import OrientationEstimator
 from stereo_vs.systems.sliding_mode_reference import SlidingModeReference
 from stereo_vs.systems.supervisor import Supervisor
+from stereo_vs.systems.target_offset import TargetOffset
 from stereo_vs.systems.torque_output import TorqueOutput
 from stereo_vs.systems.triangulator import StereoTriangulator
 from stereo_vs.systems.virtual_camera import VirtualCompositeCamera
@@ -199,12 +200,20 @@ def make_controller(scenario: Scenario) -> Controller:
     builder.Connect(kin.GetOutputPort("v_BP"), ekf["end_effector"].GetInputPort("v_B"))
     builder.Connect(orient.GetOutputPort("R_ClB"), ekf["end_effector"].GetInputPort("R_ClB"))
 
-    # The 3D visual space (eqs. 2-8) for both markers.
+    # The 3D visual space (eqs. 2-8) for both markers; the desired point is the target plus
+    # the scenario's standoff (fixed in B, mapped with the current R_ClB estimate).
     vcam = {}
     for m in measurement.MARKERS:
         vcam[m] = builder.AddNamedSystem(f"virtual_camera_{m}", VirtualCompositeCamera(camera))
         for port in ("p_Cl", "v_Cl", "a_Cl"):
             builder.Connect(ekf[m].GetOutputPort(port), vcam[m].GetInputPort(port))
+    if np.any(np.asarray(c.desired_offset_B) != 0.0):
+        standoff = builder.AddNamedSystem("target_offset", TargetOffset(c.desired_offset_B))
+        builder.Connect(ekf["target"].GetOutputPort("p_Cl"), standoff.GetInputPort("p_Cl"))
+        builder.Connect(orient.GetOutputPort("R_ClB"), standoff.GetInputPort("R_ClB"))
+        builder.Disconnect(ekf["target"].GetOutputPort("p_Cl"),
+                           vcam["target"].GetInputPort("p_Cl"))
+        builder.Connect(standoff.GetOutputPort("p_Cl_desired"), vcam["target"].GetInputPort("p_Cl"))
 
     # Visual Jacobian (eqs. 12-13) at the end-effector.
     jac = builder.AddNamedSystem("visual_jacobian", VisualJacobian(camera, n_joints=3))

@@ -81,9 +81,14 @@ def _finite_or_none(x) -> float | None:
 
 
 def task_error_vectors_mm(log: dict) -> np.ndarray:
-    """(N, 3) ``p_W_end_effector - p_W_target`` [mm, world axes]."""
+    """(N, 3) ``p_W_end_effector - (p_W_target + desired_offset_W)`` [mm, world axes].
+
+    ``desired_offset_W`` is the scenario's standoff (``controller.desired_offset_B`` in world
+    axes); zero when the log has none.
+    """
+    offset = np.asarray(log.get("desired_offset_W", np.zeros(3)), float).reshape(3)
     return 1000.0 * (np.asarray(log["p_W_end_effector"], float)
-                     - np.asarray(log["p_W_target"], float)).reshape(-1, 3)
+                     - np.asarray(log["p_W_target"], float) - offset).reshape(-1, 3)
 
 
 def visual_error_vectors_px(log: dict) -> np.ndarray:

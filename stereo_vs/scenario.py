@@ -287,6 +287,9 @@ class SupervisorConfig:
 class ControllerConfig:
     period_s: float = 1e-3
     q_wrist_deg: list[float] = _vec(0.0, -30.0, 0.0)  # joints 4-6 held here
+    # The end-effector follows the target at this standoff, fixed in the robot base frame [m]
+    # (zero: onto the target, the paper's III-F simulation; HRI: above the held cube).
+    desired_offset_B: list[float] = _vec(0.0, 0.0, 0.0)
     knowledge: KnowledgeConfig = field(default_factory=KnowledgeConfig)
     virtual_camera: VirtualCameraConfig = field(default_factory=VirtualCameraConfig)
     gains: GainsConfig = field(default_factory=GainsConfig)
@@ -380,6 +383,7 @@ def validate(s: Scenario) -> Scenario:
     c = s.controller
     _require(c.period_s > 0, "controller.period_s must be positive")
     _require_len(c.q_wrist_deg, 3, "controller.q_wrist_deg")
+    _require_len(c.desired_offset_B, 3, "controller.desired_offset_B")
     _require(c.knowledge.mass_scale > 0, "controller.knowledge.mass_scale must be positive")
     _require_len(c.knowledge.principal_point_offset_px, 2, "knowledge.principal_point_offset_px")
     _require_len(c.knowledge.prior_rotation_axis, 3, "knowledge.prior_rotation_axis")

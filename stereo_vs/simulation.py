@@ -26,7 +26,8 @@ torque_status          (N, 8)    saturated ticks per joint (6), total ticks, non
 Theta_hat              (N, m)    adapted lumped parameters (eq. 27)
 =====================  ========  ===============================================
 
-plus ``torque_limit`` (6,) [N m] and ``perturbation_times_s`` (k,) as constants.
+plus ``torque_limit`` (6,) [N m], ``perturbation_times_s`` (k,) and ``desired_offset_W`` (3,)
+[m] (the standoff the end-effector keeps from the target, world axes) as constants.
 """
 
 from __future__ import annotations
@@ -135,6 +136,8 @@ def collect_log(sim: Simulation, context, scenario: Scenario) -> dict:
     log["torque_limit_applied"] = limit
     log["torque_limit"] = tx90.TORQUE_LIMIT.copy()
     log["perturbation_times_s"] = np.asarray(scenario.evaluation.perturbation_times_s, float)
+    R_WB = sim.station.X_WB.rotation().matrix()
+    log["desired_offset_W"] = R_WB @ np.asarray(scenario.controller.desired_offset_B, float)
     return log
 
 
