@@ -30,23 +30,44 @@ target:
     radius: 0.2
     omega: 3.5
     ramp_s: 1.0
+# Cameras (benchmarks/tuning.py): the depth noise of the stereo pair, not the gains, limited the
+# previous setup (640x480, f = 600 px, 0.3 m baseline at 1.7 m: ~7 mm depth noise per frame for
+# 0.3 px pixel noise, about 10x the lateral noise). Now a common industrial pair: 5 MP
+# 2448x2048 cameras (3.45 um pixels, e.g. Sony IMX250 class) with 6.9 mm lenses, f = 2000 px
+# (63 x 54 deg field of view), on a 0.5 m bar, each toed in 10 deg so the optical axes cross
+# near the circle, the rig 1.3 m from the circle centre: depth noise Z^2 sqrt(2) 0.3 px / (f b)
+# = 0.7 mm per frame at 1.3 m. The rig poses are the previous ones moved towards their look-at
+# points (distance x 0.77), so both rig moves turn the rig by the same angles as before.
+# Every marker position of the run stays >= 800 px inside both images in all three poses.
 cameras:
+  baseline_m: 0.5
+  vergence_deg: 10.0
+  left: {fx: 2000.0, fy: 2000.0, cx: 1224.0, cy: 1024.0, width: 2448, height: 2048}
+  right: {fx: 2000.0, fy: 2000.0, cx: 1224.0, cy: 1024.0, width: 2448, height: 2048}
   rig_poses:
     - time_s: 0.0
-      position: [1.4, -1.6, 1.0]
+      position: [1.08, -1.42, 0.88]
       look_at: [0.0, -0.8, 0.5]
-    # t = 4 s: the rig is moved 0.15 m and turned (about 10 deg).
+    # t = 4 s: the rig is moved about 0.12 m and turned (about 10 deg).
     - time_s: 4.0
-      position: [1.45, -1.35, 1.05]
+      position: [1.15, -1.25, 0.92]
       look_at: [0.0, -0.85, 0.45]
       roll_deg: 4.0
     # t = 7 s: moved again, to the other side of the first pose.
     - time_s: 7.0
-      position: [1.25, -1.85, 0.95]
+      position: [0.98, -1.60, 0.86]
       look_at: [0.05, -0.75, 0.55]
       roll_deg: -3.0
 controller:
   q_wrist_deg: [0.0, 33.8, 0.0]
+  gains:
+    Kp: [30.0, 30.0, 30.0]
+    K1: [4.0, 4.0, 4.0]
+    K2: [10.0, 10.0, 10.0]
+  estimation:
+    ekf_q_jerk: 50.0
+    ekf_gate_probability: 0.99
+    orientation_min_spread_m: 0.02
   supervisor:
     hold_on_rig_moved: false
   virtual_camera:
