@@ -11,9 +11,9 @@ from __future__ import annotations
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform
-from pydrake.systems.framework import LeafSystem
 
 from stereo_vs import measurement
+from stereo_vs.systems.camera_source import StereoCameraSource
 from stereo_vs.vision import projection
 
 
@@ -22,7 +22,7 @@ def capture_rng(seed: int, capture_index: int) -> np.random.Generator:
     return np.random.default_rng([int(seed), int(capture_index)])
 
 
-class PinholeStereoCameras(LeafSystem):
+class PinholeStereoCameras(StereoCameraSource):
     """Two pinhole cameras sampled every ``period_s`` with noise, dropouts and latency.
 
     .. pydrake_system::
@@ -69,25 +69,13 @@ class PinholeStereoCameras(LeafSystem):
         dropout_probability: float = 0.0,
         seed: int = 0,
     ):
-        super().__init__()
-        if not period_s > 0.0:
-            raise ValueError(f"period_s must be > 0, got {period_s}")
-        if not 0.0 <= latency_s < period_s:
-            raise ValueError(
-                f"latency_s must satisfy 0 <= latency_s < period_s = {period_s}, got {latency_s}"
-            )
         if pixel_noise_std_px < 0.0:
             raise ValueError(f"pixel_noise_std_px must be >= 0, got {pixel_noise_std_px}")
         if not 0.0 <= dropout_probability <= 1.0:
             raise ValueError(f"dropout_probability must be in [0, 1], got {dropout_probability}")
-        self._markers = tuple(markers)
-        for m in self._markers:
-            measurement.port_name(m)  # Raises on an unknown marker.
-        if len(set(self._markers)) != len(self._markers):
-            raise ValueError(f"markers must be unique, got {self._markers}")
+        # The published measurements (one state group per marker) and their timing.
+        super().__init__(markers, period_s, latency_s)
         self._rig = rig_true
-        self._period_s = float(period_s)
-        self._latency_s = float(latency_s)
         self._noise_std_px = float(pixel_noise_std_px)
         self._dropout_probability = float(dropout_probability)
         self._seed = int(seed)
@@ -96,37 +84,9 @@ class PinholeStereoCameras(LeafSystem):
         self._X_WCl_port = self.DeclareAbstractInputPort(
             "X_WCl", AbstractValue.Make(RigidTransform())
         )
-
-        # Discrete state: the published measurements (one group per marker), the capture
-        # counter and, with latency, the pending (captured, not yet published) measurements.
-        self._published = [
-            self.DeclareDiscreteState(measurement.SIZE) for _ in self._markers
-        ]
+        # The capture counter (the RNG's stream index), then the exposure events.
         self._capture_index = self.DeclareDiscreteState(1)
-        for m, group in zip(self._markers, self._published, strict=True):
-            self.DeclareStateOutputPort(measurement.port_name(m), group)
-
-        if self._latency_s > 0.0:
-            self._pending = self.DeclareDiscreteState(measurement.SIZE * len(self._markers))
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                period_sec=self._period_s, offset_sec=0.0, update=self._capture_to_pending
-            )
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                period_sec=self._period_s, offset_sec=self._latency_s, update=self._publish
-            )
-        else:
-            self._pending = None
-            self.DeclarePeriodicDiscreteUpdateEvent(
-                period_sec=self._period_s, offset_sec=0.0, update=self._capture_to_published
-            )
-
-    @property
-    def period_s(self) -> float:
-        return self._period_s
-
-    @property
-    def latency_s(self) -> float:
-        return self._latency_s
+        self._declare_exposure_events()
 
     def get_p_W_input_port(self, marker: str):
         return self._p_W_ports[self._markers.index(marker)]
@@ -161,24 +121,9 @@ class PinholeStereoCameras(LeafSystem):
             out.append(measurement.pack(pixels[0], valid[0], t, pixels[1], valid[1], t))
         return out
 
-    def _advance_capture_index(self, context, discrete_state):
+    def _expose(self, context, discrete_state) -> list[np.ndarray]:
+        """One capture of every marker; advances the capture counter."""
+        out = self._capture(context)
         k = context.get_discrete_state(self._capture_index).GetAtIndex(0)
         discrete_state.get_mutable_vector(self._capture_index).SetAtIndex(0, k + 1.0)
-
-    def _capture_to_published(self, context, discrete_state):
-        for group, value in zip(self._published, self._capture(context), strict=True):
-            discrete_state.get_mutable_vector(group).SetFromVector(value)
-        self._advance_capture_index(context, discrete_state)
-
-    def _capture_to_pending(self, context, discrete_state):
-        discrete_state.get_mutable_vector(self._pending).SetFromVector(
-            np.concatenate(self._capture(context))
-        )
-        self._advance_capture_index(context, discrete_state)
-
-    def _publish(self, context, discrete_state):
-        pending = context.get_discrete_state(self._pending).get_value()
-        for i, group in enumerate(self._published):
-            discrete_state.get_mutable_vector(group).SetFromVector(
-                pending[i * measurement.SIZE : (i + 1) * measurement.SIZE]
-            )
+        return out
