@@ -235,7 +235,7 @@ def make_controller(scenario: Scenario) -> Controller:
     smr = builder.AddNamedSystem(
         "sliding_mode_reference",
         SlidingModeReference(np.diag(g.Kp), np.diag(g.K1), np.diag(g.K2), g.kappa, g.mu,
-                             period_s=h),
+                             period_s=h, smooth_restart=g.smooth_restart),
     )
     tgt = vcam["target"]
     for src, dst in (

@@ -257,6 +257,10 @@ class GainsConfig:
     # Feed the target's estimated visual acceleration forward into Xs_r'' (METHOD_NOTES 8);
     # False uses zero, trading lag for less EKF acceleration noise in the torque.
     desired_acceleration_feedforward: bool = True
+    # Bumpless resume (METHOD_NOTES 13): S_s_d = S_s(t0) (1 + kappa tau) exp(-kappa tau)
+    # instead of eq. (21)'s S_s(t0) exp(-kappa tau), so q_r'' has no step -kappa S_s(t0) at a
+    # restart (stereo_vs.control.sliding_mode.smooth_decaying_surface).
+    smooth_restart: bool = False
     hold_damping: list[float] = _vec(60.0, 60.0, 20.0)  # [N m s/rad]
     wrist_Kp: list[float] = _vec(300.0, 200.0, 60.0)
     wrist_Ki: list[float] = _vec(50.0, 50.0, 10.0)

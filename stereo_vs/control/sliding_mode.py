@@ -79,6 +79,26 @@ def decaying_surface(S_s_t0, kappa, t, t0) -> np.ndarray:
     return np.asarray(S_s_t0, dtype=float) * np.exp(-np.asarray(kappa, dtype=float) * (t - t0))
 
 
+def smooth_decaying_surface(S_s_t0, kappa, t, t0) -> np.ndarray:
+    """S_s_d = S_s(t0) (1 + kappa tau) exp(-kappa tau), tau = t - t0 [px/s] (bumpless restart).
+
+    A choice of eq. (21)'s free decaying term (METHOD_NOTES 13, this project's reading): like
+    the exponential it equals S_s(t0) at t0 (so S_s_delta(t0) = 0) and decays to zero, but its
+    rate is zero at t0 (:func:`smooth_decaying_surface_rate`). The exponential's rate
+    -kappa S_s(t0) enters X_s_r'' and so M q_r'' as a step at every restart; this one starts
+    q_r'' from the measured motion instead. Slower: 1 % left at kappa tau = 6.6 instead of 4.6.
+    """
+    tau = np.asarray(kappa, dtype=float) * (t - t0)
+    return np.asarray(S_s_t0, dtype=float) * (1.0 + tau) * np.exp(-tau)
+
+
+def smooth_decaying_surface_rate(S_s_t0, kappa, t, t0) -> np.ndarray:
+    """d/dt of :func:`smooth_decaying_surface`: -S_s(t0) kappa^2 tau exp(-kappa tau) [px/s^2]."""
+    kappa = np.asarray(kappa, dtype=float)
+    tau = t - t0
+    return -np.asarray(S_s_t0, dtype=float) * kappa * kappa * tau * np.exp(-kappa * tau)
+
+
 def surface_error(S_s, S_sd) -> np.ndarray:
     """S_s_delta = S_s - S_s_d [px/s] (eq. 21)."""
     return np.asarray(S_s, dtype=float) - np.asarray(S_sd, dtype=float)
@@ -108,16 +128,19 @@ def nominal_visual_velocity(Xdot_sd, dX_s, S_sd, sigma, xi, Kp, K1, K2) -> np.nd
 
 
 def nominal_visual_acceleration(
-    Xddot_sd, dXdot_s, S_sd, S_sdelta, Kp, K1, K2, kappa, mu
+    Xddot_sd, dXdot_s, S_sd, S_sdelta, Kp, K1, K2, kappa, mu, S_sd_rate=None
 ) -> np.ndarray:
     """X_s_r'' = X_s_d'' - Kp dX_s' - kappa S_s_d - K1 S_s_delta - K2 tanh(mu S_s_delta).
 
-    The time derivative of eq. (20), using S_s_d' = -kappa S_s_d [px/s^2] (METHOD_NOTES 8).
+    The time derivative of eq. (20), using S_s_d' = -kappa S_s_d [px/s^2] (METHOD_NOTES 8);
+    pass ``S_sd_rate`` for another decaying term (:func:`smooth_decaying_surface_rate`).
     """
+    if S_sd_rate is None:
+        S_sd_rate = -np.asarray(kappa, dtype=float) * np.asarray(S_sd, dtype=float)
     return (
         np.asarray(Xddot_sd, dtype=float)
         - apply_gain(Kp, dXdot_s)
-        - np.asarray(kappa, dtype=float) * np.asarray(S_sd, dtype=float)
+        + np.asarray(S_sd_rate, dtype=float)
         - apply_gain(K1, S_sdelta)
         - apply_gain(K2, np.tanh(np.asarray(mu, dtype=float) * np.asarray(S_sdelta, dtype=float)))
     )  # METHOD_NOTES 8

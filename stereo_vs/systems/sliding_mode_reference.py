@@ -81,15 +81,21 @@ class SlidingModeReference(LeafSystem):
         mu: slope of tanh replacing sign [s/px].
         period_s: update period [s].
         cond_limit: largest accepted condition number of J_s hat.
+        smooth_restart: False: S_s_d = S_s(t0) exp(-kappa (t - t0)) (eq. 21); True: the
+            bumpless S_s(t0) (1 + kappa (t - t0)) exp(-kappa (t - t0))
+            (:func:`~stereo_vs.control.sliding_mode.smooth_decaying_surface`), whose zero
+            rate at t0 removes the step -kappa S_s(t0) from q_r'' at every restart.
     """
 
-    def __init__(self, Kp, K1, K2, kappa, mu, period_s=1e-3, cond_limit=sm.DEFAULT_COND_LIMIT):
+    def __init__(self, Kp, K1, K2, kappa, mu, period_s=1e-3, cond_limit=sm.DEFAULT_COND_LIMIT,
+                 smooth_restart=False):
         super().__init__()
         # Diagonal gains as vectors: the same K x, element-wise (sm.diagonal_as_vector).
         self._Kp, self._K1, self._K2 = (sm.diagonal_as_vector(k) for k in (Kp, K1, K2))
         self._kappa, self._mu = np.asarray(kappa, float), np.asarray(mu, float)
         self._period_s = float(period_s)
         self._cond_limit = float(cond_limit)
+        self._smooth_restart = bool(smooth_restart)
 
         self._inputs = {
             name: self.DeclareVectorInputPort(name, size)
@@ -166,7 +172,13 @@ class SlidingModeReference(LeafSystem):
         dXdot_s = sm.visual_error(u["Xdot_s"], u["Xdot_s_desired"])
         S_s = sm.sliding_surface(dXdot_s, dX_s, self._Kp)  # eq. (21)
         x = self._effective_state(context, mode, S_s)
-        S_sd = sm.decaying_surface(x[_S_S_T0], self._kappa, context.get_time(), x[_T0])
+        now = context.get_time()
+        if self._smooth_restart:  # bumpless restart (METHOD_NOTES 13)
+            S_sd = sm.smooth_decaying_surface(x[_S_S_T0], self._kappa, now, x[_T0])
+            S_sd_rate = sm.smooth_decaying_surface_rate(x[_S_S_T0], self._kappa, now, x[_T0])
+        else:
+            S_sd = sm.decaying_surface(x[_S_S_T0], self._kappa, now, x[_T0])  # eq. (21)
+            S_sd_rate = None  # -kappa S_sd
         S_sdelta = sm.surface_error(S_s, S_sd)
         J_s = u["J_s"].reshape(3, 3)
         cond = sm.jacobian_condition_number(J_s)
@@ -179,7 +191,7 @@ class SlidingModeReference(LeafSystem):
             )  # eq. (20)
             Xddot_sr = sm.nominal_visual_acceleration(
                 u["Xddot_s_desired"], dXdot_s, S_sd, S_sdelta,
-                self._Kp, self._K1, self._K2, self._kappa, self._mu,
+                self._Kp, self._K1, self._K2, self._kappa, self._mu, S_sd_rate=S_sd_rate,
             )  # METHOD_NOTES 8
             try:
                 qr_dot = sm.nominal_joint_velocity(J_s, Xdot_sr, cond_limit=None)  # eq. (24)
