@@ -35,8 +35,17 @@ class TorqueOutput(LeafSystem):
     [N m]; ``torque_status`` (8) = [saturated tick count per joint (6), total ticks,
     non-finite tick count].
 
+    Priority of the constraints (Section IV): ``[tau_servo, tau_wrist]`` is clipped to
+    ``+-torque_limit`` *before* ``tau_constraint`` is added, and the sum is clipped again. A
+    servo demand beyond the limit (it grows without bound when the target is out of reach or
+    behind an obstacle: the joint reference of eq. (24) scales with the visual error over
+    the Jacobian's vanishing singular value, and the integral of eq. (20) winds up) can then
+    no longer cancel a constraint torque: a constraint of more than twice the limit on a joint
+    always wins there. With ``tau_constraint`` zero or unconnected the command is the clipped
+    sum as before. A joint's tick counts as saturated when either clip acted.
+
     Non-finite entries of the sum are replaced by the previous (finite) command of that
-    joint, and the tick is counted. The command is then clipped to ``+-torque_limit``.
+    joint, and the tick is counted.
 
     Args:
         torque_limit: (6,) positive limits [N m].
@@ -65,6 +74,8 @@ class TorqueOutput(LeafSystem):
 
     def _update(self, context, discrete_state):
         tau = np.concatenate([self._tau_servo.Eval(context), self._tau_wrist.Eval(context)])
+        # The servo is clipped first, so it cannot cancel a constraint torque (docstring).
+        tau, servo_saturated = saturate(tau, self._limit)
         if self._tau_constraint.HasValue(context):
             tau = tau + self._tau_constraint.Eval(context)
         previous = context.get_discrete_state(self._tau_index).get_value()
@@ -74,7 +85,7 @@ class TorqueOutput(LeafSystem):
             tau = np.where(bad, previous, tau)
             status[_NONFINITE] += 1.0
         tau, saturated = saturate(tau, self._limit)
-        status[_SATURATED] += saturated
+        status[_SATURATED] += saturated | (servo_saturated & ~bad)
         status[_TICKS] += 1.0
         discrete_state.get_mutable_vector(self._tau_index).SetFromVector(tau)
         discrete_state.get_mutable_vector(self._status_index).SetFromVector(status)

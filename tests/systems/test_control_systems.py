@@ -600,18 +600,29 @@ def test_torque_output_sums_saturates_counts_and_holds_on_nan():
     np.testing.assert_array_equal(
         dut.GetOutputPort("tx90.torque_commanded").Eval(context), [3, 10, -1, 1, -2, 5]
     )
+    # The servo and wrist are clipped before the constraint is added: 20 -> 10, then
+    # 10 - 15 = -5 (summing first would give 20 - 15 = 5: the servo cancelling the constraint).
     dut.GetInputPort("tau_constraint").FixValue(context, [0, -15.0, 0, 0, 0, -4.0])
     context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context))
     np.testing.assert_array_equal(
-        dut.GetOutputPort("tx90.torque_commanded").Eval(context), [3, 5, -1, 1, -2, 5]
+        dut.GetOutputPort("tx90.torque_commanded").Eval(context), [3, -5, -1, 1, -2, 1]
     )
     dut.GetInputPort("tau_servo").FixValue(context, [np.nan, 20.0, -1.0])
     context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context))
     np.testing.assert_array_equal(
-        dut.GetOutputPort("tx90.torque_commanded").Eval(context), [3, 5, -1, 1, -2, 5]
+        dut.GetOutputPort("tx90.torque_commanded").Eval(context), [3, -5, -1, 1, -2, 1]
     )
+    # Joints 2 and 6: the servo/wrist demand was clipped at every tick; joint 1's NaN tick
+    # keeps the previous command and is counted as non-finite, not as saturated.
     np.testing.assert_array_equal(
-        dut.GetOutputPort("torque_status").Eval(context), [0, 1, 0, 0, 0, 1, 3, 1]
+        dut.GetOutputPort("torque_status").Eval(context), [0, 3, 0, 0, 0, 3, 3, 1]
+    )
+    # A constraint beyond twice the limit wins against any servo demand; the sum is clipped.
+    dut.GetInputPort("tau_servo").FixValue(context, [0.0, 1e6, 0.0])
+    dut.GetInputPort("tau_constraint").FixValue(context, [0, -25.0, 0, 0, 0, 0])
+    context.SetDiscreteState(dut.EvalUniquePeriodicDiscreteUpdate(context))
+    np.testing.assert_array_equal(
+        dut.GetOutputPort("tx90.torque_commanded").Eval(context), [0, -10, 0, 1, -2, 5]
     )
 
 
