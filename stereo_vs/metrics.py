@@ -14,6 +14,8 @@ import math
 
 import numpy as np
 
+from stereo_vs.control.modes import Mode
+
 #: Log keys that come from the controller Diagram (``simulation.CONTROLLER_LOGS``); a
 #: non-finite value in any of them sets ``nan_detected``.
 CONTROLLER_OUTPUT_KEYS = (
@@ -64,6 +66,10 @@ METRIC_KEYS = (
     "min_self_distance_m",
     "min_table_clearance_m",
     "min_elbow_margin_deg",
+    "time_lost_s",
+    "time_to_resume_s",
+    "resumed",
+    "resumes",
 )
 
 #: ``clearance`` log columns (the station's ``truth.clearance``) -> metric keys.
@@ -201,6 +207,52 @@ def time_in_hold_s(t, mode) -> float:
     return float(np.sum(np.diff(t)[holding]))
 
 
+def time_in_mode_s(t, mode, value) -> float:
+    """Time with ``mode == value``, each sample holding until the next one [s]."""
+    t = np.asarray(t, float)
+    mode = np.asarray(mode, float).reshape(-1)
+    if t.size < 2:
+        return 0.0
+    return float(np.sum(np.diff(t)[mode[:-1] == float(value)]))
+
+
+def resume_events(scenario, t_end: float) -> list[tuple[float, str]]:
+    """``(time_s, cause)`` of the scenario's re-acquisitions inside the run, sorted by time.
+
+    ``"target_visible"`` at the end of each ``target.occlusions`` interval, ``"rig_moved"`` at
+    the start of each rig move (``cameras.rig_poses[1:]``), both only when ``<= t_end``.
+    """
+    events = [(float(end), "target_visible") for _, end in scenario.target.occlusions]
+    events += [(float(p.time_s), "rig_moved") for p in scenario.cameras.rig_poses[1:]]
+    return sorted(e for e in events if e[0] <= t_end)
+
+
+def time_to_resume(t, mode, restarts, time_s: float, cause: str) -> tuple[float, bool]:
+    """``(time from time_s until the mode is TRACKING again [s], resumed)`` for one event.
+
+    ``t``, ``mode``, ``restarts`` (the orientation restart count, ``orientation_status[:, 3]``)
+    are the whole run's samples. The resume is the first TRACKING sample at or after the
+    detection: ``time_s`` itself for ``"target_visible"``; for ``"rig_moved"`` the first
+    sample after ``time_s`` whose restart count exceeds the count at ``time_s`` (the rig move
+    as the supervisor learns it; ``time_s`` when no restart followed). Never TRACKING again:
+    ``(t_end - time_s, False)``.
+    """
+    t = np.asarray(t, float)
+    mode = np.asarray(mode, float).reshape(-1)
+    start = int(np.searchsorted(t, time_s - 1e-12))
+    if start >= t.size:
+        return 0.0, False
+    detect = start
+    if cause == "rig_moved":
+        restarts = np.asarray(restarts, float).reshape(-1)
+        later = np.flatnonzero(restarts[start:] > restarts[start])
+        detect = start + int(later[0]) if later.size else start
+    tracking = np.flatnonzero(mode[detect:] == float(Mode.TRACKING))
+    if tracking.size == 0:
+        return float(t[-1] - time_s), False
+    return float(t[detect + tracking[0]] - time_s), True
+
+
 def nan_detected(log: dict) -> bool:
     """Any non-finite value in a logged controller output, or a counted non-finite torque."""
     for key in CONTROLLER_OUTPUT_KEYS:
@@ -279,6 +331,11 @@ def compute_metrics(log: dict, scenario, wall_time_s: float, sim_time_s: float |
                 if status.shape[0] and math.isfinite(status[-1, _RESTARTS]) else None)
     finite_e = e[np.isfinite(e)]
     wall = float(wall_time_s)
+    resumes = []
+    for time_s, cause in resume_events(scenario, float(t[-1]) if t.size else -np.inf):
+        delay, resumed = time_to_resume(t, log["mode"], status[:, _RESTARTS], time_s, cause)
+        resumes.append({"time_s": time_s, "cause": cause, "time_to_resume_s": delay,
+                        "resumed": resumed})
 
     metrics = {
         "steady_task_error_rms_mm": steady,
@@ -306,5 +363,9 @@ def compute_metrics(log: dict, scenario, wall_time_s: float, sim_time_s: float |
         "wall_time_s": wall,
         "realtime_factor": float(sim_time_s) / wall if wall > 0 else None,
         **clearance_minima(log),
+        "time_lost_s": time_in_mode_s(t, log["mode"], Mode.HOLD_TARGET_LOST),
+        "time_to_resume_s": max((r["time_to_resume_s"] for r in resumes), default=None),
+        "resumed": all(r["resumed"] for r in resumes) if resumes else None,
+        "resumes": resumes,
     }
     return metrics

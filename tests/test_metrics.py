@@ -301,3 +301,76 @@ def test_clearance_minima_are_the_runs_minimum_and_none_when_unmeasured():
     assert m == {"min_obstacle_distance_m": 0.1, "min_self_distance_m": 0.2,
                  "min_table_clearance_m": None, "min_elbow_margin_deg": 35.0}
     assert set(clearance_minima({}).values()) == {None}
+
+
+def hri_scenario(occlusions=(), rig_move_times=()):
+    from stereo_vs.scenario import RigPoseConfig
+
+    s = scenario(perturbations=())
+    s.target.occlusions = [list(o) for o in occlusions]
+    s.cameras.rig_poses = [RigPoseConfig()] + [RigPoseConfig(time_s=r, transition_s=0.5)
+                                                for r in rig_move_times]
+    return s
+
+
+def test_time_lost_counts_only_the_target_lost_mode():
+    log = synthetic_log()
+    t = log["t"]
+    log["mode"][(t >= 2.0) & (t < 3.5)] = 1.0  # HOLD_TARGET_LOST for exactly 1.5 s
+    m = metrics.compute_metrics(log, scenario(), wall_time_s=4.0)
+    assert m["time_lost_s"] == pytest.approx(1.5, abs=1e-12)
+    assert m["time_in_hold_s"] == pytest.approx(2.5, abs=1e-12)  # + 1 s HOLD_RIG_MOVED
+    assert metrics.time_in_mode_s(t, log["mode"], 2) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_time_to_resume_after_an_occlusion():
+    log = synthetic_log()
+    t = log["t"]
+    log["mode"][:] = 0.0
+    log["mode"][(t >= 2.25) & (t < 3.25)] = 1.0  # lost 0.25 s after hiding, back 0.25 s late
+    m = metrics.compute_metrics(log, hri_scenario(occlusions=[(2.0, 3.0)]), wall_time_s=4.0)
+    assert m["resumes"] == [{"time_s": 3.0, "cause": "target_visible",
+                             "time_to_resume_s": pytest.approx(0.25, abs=1e-12),
+                             "resumed": True}]
+    assert m["time_to_resume_s"] == pytest.approx(0.25, abs=1e-12)
+    assert m["resumed"] is True
+    assert m["time_lost_s"] == pytest.approx(1.0, abs=1e-12)
+    as_json(m)
+
+
+def test_an_occlusion_too_short_to_hold_resumes_at_once_and_a_lasting_hold_never():
+    log = synthetic_log()
+    log["mode"][:] = 0.0
+    m = metrics.compute_metrics(log, hri_scenario(occlusions=[(2.0, 2.125)]), wall_time_s=4.0)
+    assert m["time_to_resume_s"] == 0.0
+    log["mode"][log["t"] >= 2.0] = 1.0  # never tracking again
+    m = metrics.compute_metrics(log, hri_scenario(occlusions=[(2.0, 3.0)]), wall_time_s=4.0)
+    assert m["time_to_resume_s"] == pytest.approx(T_END - 3.0)
+    assert m["resumed"] is False
+
+
+def test_time_to_resume_after_a_rig_move_waits_for_the_restart():
+    log = synthetic_log()
+    t = log["t"]
+    log["mode"][:] = 0.0
+    restarts = np.zeros_like(t)
+    restarts[t >= 4.125] = 1.0  # detected 0.125 s after the move starts
+    log["orientation_status"][:, 3] = restarts
+    log["mode"][(t >= 4.125) & (t < 4.75)] = 2.0  # HOLD_RIG_MOVED until the refit
+    m = metrics.compute_metrics(log, hri_scenario(rig_move_times=[4.0]), wall_time_s=4.0)
+    (event,) = m["resumes"]
+    assert event["cause"] == "rig_moved"
+    # From the move: 0.75 s; not 0, although the mode is still TRACKING at 4.0 s.
+    assert event["time_to_resume_s"] == pytest.approx(0.75, abs=1e-12)
+    restarts[:] = 0.0  # an undetected move: nothing held, resumed at once
+    log["orientation_status"][:, 3] = restarts
+    log["mode"][:] = 0.0
+    m = metrics.compute_metrics(log, hri_scenario(rig_move_times=[4.0]), wall_time_s=4.0)
+    assert m["time_to_resume_s"] == 0.0
+
+
+def test_without_reacquisitions_the_resume_metrics_are_none():
+    m = metrics.compute_metrics(synthetic_log(), hri_scenario(occlusions=[(20.0, 21.0)]), 4.0)
+    assert m["time_to_resume_s"] is None
+    assert m["resumed"] is None
+    assert m["resumes"] == []
