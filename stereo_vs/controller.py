@@ -228,7 +228,8 @@ def make_controller(scenario: Scenario) -> Controller:
     sup = builder.AddNamedSystem(
         "supervisor",
         Supervisor(c.supervisor.target_lost_after_s, c.supervisor.marker_lost_after_s,
-                   period_s=h, hold_on_rig_moved=c.supervisor.hold_on_rig_moved),
+                   period_s=h, hold_on_rig_moved=c.supervisor.hold_on_rig_moved,
+                   rig_moved_max_hold_s=c.supervisor.rig_moved_max_hold_s or np.inf),
     )
 
     # Sliding-mode nominal reference (eqs. 19-25).
@@ -262,7 +263,7 @@ def make_controller(scenario: Scenario) -> Controller:
         AdaptiveRegressorController(
             robot_regressor.evaluate, theta_initial, np.diag(g.Kd),
             g.Gamma * np.eye(theta_initial.size), np.diag(g.hold_damping), period_s=h,
-            adapt=g.adapt,
+            adapt=g.adapt, resume_blend_s=g.resume_blend_s,
         ),
     )
     for src, dst in (

@@ -261,6 +261,9 @@ class GainsConfig:
     # instead of eq. (21)'s S_s(t0) exp(-kappa tau), so q_r'' has no step -kappa S_s(t0) at a
     # restart (stereo_vs.control.sliding_mode.smooth_decaying_surface).
     smooth_restart: bool = False
+    # Bumpless resume: the torque blends from the hold torque to the tracking torque over this
+    # time after every switch to TRACKING [s] (0: switch at once).
+    resume_blend_s: float = 0.0
     hold_damping: list[float] = _vec(60.0, 60.0, 20.0)  # [N m s/rad]
     wrist_Kp: list[float] = _vec(300.0, 200.0, 60.0)
     wrist_Ki: list[float] = _vec(50.0, 50.0, 10.0)
@@ -285,6 +288,9 @@ class SupervisorConfig:
     # True: hold while a moved rig's orientation is re-estimated (Fig. 6 h); False: keep
     # servoing with the last estimate (the paper's III-F simulation).
     hold_on_rig_moved: bool = True
+    # The longest such hold [s] (0: no limit); then servo with the last estimate until the
+    # refit is valid (an arm held still gives the restarted Kabsch window no spread).
+    rig_moved_max_hold_s: float = 0.0
 
 
 @dataclasses.dataclass
@@ -397,6 +403,9 @@ def validate(s: Scenario) -> Scenario:
         _require_len(values, 3, f"controller.gains.{name}")
         _require(all(v >= 0 for v in values), f"controller.gains.{name} must be >= 0")
     _require(g.Gamma >= 0 and g.kappa > 0 and g.mu > 0, "gains Gamma >= 0, kappa > 0, mu > 0")
+    _require(g.resume_blend_s >= 0, "controller.gains.resume_blend_s must be >= 0")
+    _require(c.supervisor.rig_moved_max_hold_s >= 0,
+             "controller.supervisor.rig_moved_max_hold_s must be >= 0")
     _require(s.evaluation.window_s > 0, "evaluation.window_s must be positive")
     return s
 

@@ -38,6 +38,24 @@ def hold_torque(Y_gravity, theta_hat, qdot, damping) -> np.ndarray:
     )
 
 
+def resume_blend_weight(time_since_resume_s, blend_s) -> float:
+    """w = smoothstep(time since resume / blend_s) in [0, 1]; 1 when ``blend_s <= 0``.
+
+    The bumpless resume (METHOD_NOTES 13, this project's reading): tau = (1 - w) tau_hold +
+    w tau_track (:func:`blended_torque`). w is C1 with max rate 1.5 / blend_s, so the blend
+    itself moves the torque by at most 1.5 h / blend_s |tau_track - tau_hold| per tick h.
+    """
+    if blend_s <= 0.0:
+        return 1.0
+    x = min(max(time_since_resume_s / blend_s, 0.0), 1.0)
+    return x * x * (3.0 - 2.0 * x)
+
+
+def blended_torque(tau_hold, tau_track, weight) -> np.ndarray:
+    """(1 - w) tau_hold + w tau_track [N m] (see :func:`resume_blend_weight`)."""
+    return (1.0 - weight) * np.asarray(tau_hold, float) + weight * np.asarray(tau_track, float)
+
+
 def wrist_pid_torque(q_error, qdot, integral, Kp, Ki, Kd) -> np.ndarray:
     """tau = Kp e + Ki int e - Kd q' [N m], e = q_hold - q: the wrist hold (paper Sec. III-F).
 

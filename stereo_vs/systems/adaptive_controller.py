@@ -54,6 +54,10 @@ class AdaptiveRegressorController(LeafSystem):
         unless ``adapt=False`` (the no-adaptation variant).
       - any HOLD_*: Y_g = regressor(q, 0, 0, 0); tau = Y_g Theta hat - D qdot
         (METHOD_NOTES 13: gravity compensation + damping); adaptation frozen.
+      - for ``resume_blend_s`` after each switch to TRACKING (bumpless resume):
+        tau = (1 - w) tau_hold + w tau_track and Theta hat' scaled by w, with
+        w = smoothstep(time since the switch / resume_blend_s)
+        (:func:`~stereo_vs.control.adaptive.resume_blend_weight`).
 
     Bad input: if Y_r or tau is not finite, ``tau_servo`` repeats the last finite torque, Theta
     hat is kept, and ``controller_status`` counts the tick (last_ok = 0).
@@ -66,6 +70,7 @@ class AdaptiveRegressorController(LeafSystem):
         hold_damping: D of the hold torque [N m s/rad]: scalar, (3,) or 3x3.
         period_s: update period [s].
         adapt: False disables eq. (27).
+        resume_blend_s: blend time after a resume [s]; 0 switches at once.
     """
 
     def __init__(
@@ -77,6 +82,7 @@ class AdaptiveRegressorController(LeafSystem):
         hold_damping,
         period_s=1e-3,
         adapt=True,
+        resume_blend_s=0.0,
     ):
         super().__init__()
         self._regressor = regressor
@@ -88,6 +94,7 @@ class AdaptiveRegressorController(LeafSystem):
         self._hold_damping = diagonal_as_vector(hold_damping)
         self._period_s = float(period_s)
         self._adapt = bool(adapt)
+        self._resume_blend_s = float(resume_blend_s)
 
         self._inputs = {
             name: self.DeclareVectorInputPort(name, size)
@@ -98,12 +105,14 @@ class AdaptiveRegressorController(LeafSystem):
         self._theta_index = self.DeclareDiscreteState(BasicVector(theta_initial))
         self._tau_index = self.DeclareDiscreteState(3)  # last finite torque [N m]
         self._status_index = self.DeclareDiscreteState(BasicVector([0.0, 1.0]))
+        # [time of the last switch to TRACKING (s), mode at the last update (-1: none)]
+        self._resume_index = self.DeclareDiscreteState(BasicVector([0.0, -1.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
 
         self._cache = self.DeclareCacheEntry(
             "adaptive control law",
             ValueProducer(allocate=lambda: AbstractValue.Make(dict()), calc=self._calc_law),
-            {self.all_input_ports_ticket(), self.xd_ticket()},
+            {self.all_input_ports_ticket(), self.xd_ticket(), self.time_ticket()},
         )
         self.DeclareVectorOutputPort(
             "tau_servo",
@@ -135,6 +144,16 @@ class AdaptiveRegressorController(LeafSystem):
                 tau = adaptive.control_torque(Y_r, theta_hat, u["S_q"], self._Kd)  # eq. (26)
                 if self._adapt:
                     theta_dot = adaptive.adaptation_rate(Y_r, u["S_q"], self._Gamma)  # eq. (27)
+                weight = adaptive.resume_blend_weight(
+                    context.get_time() - self._resume_time(context), self._resume_blend_s)
+                if weight < 1.0:  # bumpless resume: blend from the hold torque
+                    zero = np.zeros(3)
+                    Y_g = np.asarray(self._regressor(u["q"], zero, zero, zero), dtype=float)
+                    tau_hold = adaptive.hold_torque(Y_g, theta_hat, u["qdot"],
+                                                    self._hold_damping)
+                    tau = adaptive.blended_torque(tau_hold, tau, weight)
+                    theta_dot = weight * theta_dot
+                    Y_r = np.vstack([Y_r, Y_g])  # both checked for finiteness below
             else:
                 zero = np.zeros(3)
                 Y_r = np.asarray(self._regressor(u["q"], zero, zero, zero), dtype=float)
@@ -147,8 +166,19 @@ class AdaptiveRegressorController(LeafSystem):
             theta_dot = np.zeros(self._m)
         value.set_value({"tau": tau, "theta_dot": theta_dot, "ok": ok})
 
+    def _resume_time(self, context) -> float:
+        """When the mode last became TRACKING; now if it becomes TRACKING on this tick."""
+        resume_time, previous = context.get_discrete_state(self._resume_index).get_value()
+        mode = mode_from_value(self._inputs["mode"].Eval(context))
+        if mode == Mode.TRACKING and previous != float(Mode.TRACKING):
+            return context.get_time()
+        return resume_time
+
     def _update(self, context, discrete_state):
         result = self._cache.Eval(context)
+        mode = mode_from_value(self._inputs["mode"].Eval(context))
+        discrete_state.get_mutable_vector(self._resume_index).SetFromVector(
+            [self._resume_time(context), float(mode)])
         theta_hat = context.get_discrete_state(self._theta_index).get_value()
         count, _ = context.get_discrete_state(self._status_index).get_value()
         if result["ok"]:

@@ -1,0 +1,90 @@
+"""Bumpless resume blend of the adaptive controller, and the bounded rig-moved hold.
+
+The blend (``resume_blend_s``): on the tick the mode becomes TRACKING the torque equals the
+hold torque exactly, halfway through it is the mean of the hold and tracking torques (the
+smoothstep's midpoint), afterwards the tracking law alone; checked against the same
+controller without the blend on the real TX90 regressor. The rig-moved latch clears after
+``max_hold_s`` although the restarted orientation never becomes valid.
+"""
+
+import numpy as np
+import pytest
+
+from stereo_vs.control import adaptive, modes
+from stereo_vs.control.modes import Mode
+from stereo_vs.robot import regressor as robot_regressor
+from stereo_vs.robot import tx90
+from stereo_vs.systems.adaptive_controller import AdaptiveRegressorController
+
+BLEND_S = 0.2
+T_SWITCH = 1.001
+
+@pytest.fixture(scope="module")
+def theta():
+    plant = tx90.make_tx90_plant(mass_scale=1.3, weld_wrist_at=np.radians([0.0, 33.8, 0.0]))
+    return robot_regressor.lumped_parameters(plant)
+
+def _update(dut, context):
+    """One periodic update, applied to every state group."""
+    new = dut.EvalUniquePeriodicDiscreteUpdate(context)
+    for group in range(new.num_groups()):
+        context.SetDiscreteState(group, new.get_vector(group).value())
+
+
+def _controller(theta, blend_s):
+    dut = AdaptiveRegressorController(robot_regressor.evaluate, theta, np.array([400., 400, 120]),
+                                      0.02, np.array([60., 60, 20]), resume_blend_s=blend_s)
+    context = dut.CreateDefaultContext()
+    inputs = {"q": [-0.3, 0.5, 2.1], "qdot": [0.1, -0.2, 0.3], "qr_dot": [0.4, 0.1, -0.2],
+              "qr_ddot": [3.0, -2.0, 5.0], "S_q": [-0.3, -0.3, 0.5],
+              "mode": [float(Mode.HOLD_TARGET_LOST)]}
+    for name, value in inputs.items():
+        dut.GetInputPort(name).FixValue(context, np.asarray(value, float))
+    context.SetTime(T_SWITCH - 1e-3)
+    _update(dut, context)
+    tau_hold = dut.GetOutputPort("tau_servo").Eval(context).copy()
+    dut.GetInputPort("mode").FixValue(context, [float(Mode.TRACKING)])
+    context.SetTime(T_SWITCH)
+    return dut, context, tau_hold
+
+def test_the_blend_starts_at_the_hold_torque_and_ends_at_the_tracking_torque(theta):
+    dut, context, tau_hold = _controller(theta, BLEND_S)
+    plain, plain_context, _ = _controller(theta, 0.0)
+    tau_track = plain.GetOutputPort("tau_servo").Eval(plain_context).copy()
+    assert np.linalg.norm(tau_track - tau_hold) > 10.0  # a real step without the blend
+    np.testing.assert_allclose(dut.GetOutputPort("tau_servo").Eval(context), tau_hold,
+                               atol=1e-9)
+    _update(dut, context)
+    for elapsed, weight in ((0.5 * BLEND_S, 0.5), (0.25 * BLEND_S, 0.15625), (BLEND_S, 1.0),
+                            (3 * BLEND_S, 1.0)):
+        context.SetTime(T_SWITCH + elapsed)
+        np.testing.assert_allclose(dut.GetOutputPort("tau_servo").Eval(context),
+                                   (1 - weight) * tau_hold + weight * tau_track, atol=1e-9)
+
+def test_blend_weight_is_a_c1_smoothstep_with_rate_bounded_by_1_5_over_blend():
+    s = np.linspace(-0.1, 0.4, 5001)
+    w = np.array([adaptive.resume_blend_weight(x, BLEND_S) for x in s])
+    assert w[0] == 0.0 and w[-1] == 1.0
+    rate = np.diff(w) / np.diff(s)
+    assert rate.max() == pytest.approx(1.5 / BLEND_S, rel=1e-3)
+    assert rate.min() >= 0.0
+    assert adaptive.resume_blend_weight(0.0, 0.0) == 1.0  # blend off: tracking at once
+
+def test_rig_moved_latch_clears_after_max_hold_without_a_valid_fit():
+    invalid = [0.0, 0.0, 3.0, 1.0, 5.0]  # restarted (count 1), never valid (no spread)
+    latched, ref, latch = modes.rig_moved_update(invalid, 0.0, -1.0, 2.0, 0.03, max_hold_s=0.5)
+    assert latched and latch == 2.0
+    for now in (2.1, 2.49):
+        latched, ref, latch = modes.rig_moved_update(invalid, ref, latch, now, 0.03, 0.5)
+        assert latched
+    latched, ref, latch = modes.rig_moved_update(invalid, ref, latch, 2.5, 0.03, 0.5)
+    assert not latched and ref == 1.0 and latch < 0.0
+    latched, *_ = modes.rig_moved_update(invalid, ref, latch, 2.6, 0.03, 0.5)
+    assert not latched  # the same restart does not latch again ...
+    again = [0.0, 0.0, 3.0, 2.0, 5.0]
+    latched, *_ = modes.rig_moved_update(again, ref, latch, 3.0, 0.03, 0.5)
+    assert latched  # ... a new one does
+    # Without the limit (the default) the hold never ends: the deadlock the limit removes.
+    latched, ref, latch = modes.rig_moved_update(invalid, 0.0, -1.0, 2.0, 0.03)
+    latched, *_ = modes.rig_moved_update(invalid, ref, latch, 2.0 + 1e6, 0.03)
+    assert latched
