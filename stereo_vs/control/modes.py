@@ -56,7 +56,8 @@ def estimate_lost(status, lost_after_s) -> bool:
     return valid < 0.5 or time_since > lost_after_s
 
 
-def rig_moved_update(orientation_status, restart_reference, latch_time, now, min_hold_s):
+def rig_moved_update(orientation_status, restart_reference, latch_time, now, min_hold_s,
+                     max_hold_s=math.inf):
     """One step of the "rig moved" latch; returns (rig_moved, restart_reference, latch_time).
 
     ``orientation_status = [valid, residual_rms_m, points_in_window, restart_count,
@@ -68,6 +69,10 @@ def rig_moved_update(orientation_status, restart_reference, latch_time, now, min
     fit the orientation is "not valid" too, but the controller then servoes with its prior
     R_ClB (that motion is what produces the Kabsch data), so only a restart latches.
     Non-finite entries count as "not valid".
+    The latch is also cleared (and the count acknowledged) ``max_hold_s`` after it was set:
+    an arm held still gives the restarted Kabsch window no spread, so without this limit
+    the hold never ends; after it the arm servoes with the last estimate, and that motion
+    fills the window as before the first fit.
     """
     valid = float(orientation_status[0])
     restart_count = float(orientation_status[3])
@@ -75,7 +80,8 @@ def rig_moved_update(orientation_status, restart_reference, latch_time, now, min
     is_valid = readable and valid > 0.5
     if readable and restart_count > restart_reference and latch_time < 0.0:
         latch_time = now
-    if latch_time >= 0.0 and is_valid and now - latch_time >= min_hold_s:
+    timed_out = latch_time >= 0.0 and readable and now - latch_time >= max_hold_s
+    if timed_out or (latch_time >= 0.0 and is_valid and now - latch_time >= min_hold_s):
         latch_time = -1.0
         restart_reference = max(restart_reference, restart_count)
     elif latch_time < 0.0 and is_valid:

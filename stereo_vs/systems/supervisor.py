@@ -66,6 +66,8 @@ class Supervisor(LeafSystem):
         estimate_status_size: size of the two estimate-status ports (>= 2; default 8, the
             layout of ``VisualStateEstimator``'s ``estimate_status``).
         initial_mode: the mode before the first update.
+        rig_moved_max_hold_s: longest HOLD_RIG_MOVED [s] (``modes.rig_moved_update``);
+            afterwards the arm servoes with the last estimate until the refit is valid.
         hold_on_rig_moved: False keeps servoing through a rig move with the last orientation
             estimate until the new one is fitted (the paper's Section III-F simulation, which
             relies on the controller's robustness to J_s errors); True holds (Fig. 6 h).
@@ -73,7 +75,8 @@ class Supervisor(LeafSystem):
 
     def __init__(self, target_lost_after_s, marker_lost_after_s, period_s=1e-3,
                  rig_moved_min_hold_s=0.03, fault_hold_s=0.1, estimate_status_size=8,
-                 initial_mode=Mode.HOLD_TARGET_LOST, hold_on_rig_moved=True):
+                 initial_mode=Mode.HOLD_TARGET_LOST, hold_on_rig_moved=True,
+                 rig_moved_max_hold_s=np.inf):
         super().__init__()
         if estimate_status_size < 2:
             raise ValueError("estimate_status_size must be at least 2")
@@ -83,6 +86,7 @@ class Supervisor(LeafSystem):
         self._rig_moved_min_hold_s = float(rig_moved_min_hold_s)
         self._fault_hold_s = float(fault_hold_s)
         self._hold_on_rig_moved = bool(hold_on_rig_moved)
+        self._rig_moved_max_hold_s = float(rig_moved_max_hold_s)
         self._target = self.DeclareVectorInputPort("target_estimate_status", estimate_status_size)
         self._marker = self.DeclareVectorInputPort(
             "end_effector_estimate_status", estimate_status_size
@@ -112,7 +116,7 @@ class Supervisor(LeafSystem):
         )
         rig_moved, memory[_RESTART_REFERENCE], memory[_RIG_LATCH_TIME] = modes.rig_moved_update(
             self._orientation.Eval(context), memory[_RESTART_REFERENCE],
-            memory[_RIG_LATCH_TIME], now, self._rig_moved_min_hold_s,
+            memory[_RIG_LATCH_TIME], now, self._rig_moved_min_hold_s, self._rig_moved_max_hold_s,
         )
         mode = modes.select_mode(
             fault=fault,
