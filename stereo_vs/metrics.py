@@ -227,15 +227,17 @@ def resume_events(scenario, t_end: float) -> list[tuple[float, str]]:
     return sorted(e for e in events if e[0] <= t_end)
 
 
-def time_to_resume(t, mode, restarts, time_s: float, cause: str) -> tuple[float, bool]:
+def time_to_resume(t, mode, orientation_status, time_s: float, cause: str
+                   ) -> tuple[float, bool]:
     """``(time from time_s until the mode is TRACKING again [s], resumed)`` for one event.
 
-    ``t``, ``mode``, ``restarts`` (the orientation restart count, ``orientation_status[:, 3]``)
-    are the whole run's samples. The resume is the first TRACKING sample at or after the
-    detection: ``time_s`` itself for ``"target_visible"``; for ``"rig_moved"`` the first
-    sample after ``time_s`` whose restart count exceeds the count at ``time_s`` (the rig move
-    as the supervisor learns it; ``time_s`` when no restart followed). Never TRACKING again:
-    ``(t_end - time_s, False)``.
+    ``t``, ``mode``, ``orientation_status`` (N, 5) are the whole run's samples. The resume
+    is the first TRACKING sample at or after the detection: ``time_s`` itself for
+    ``"target_visible"``; for ``"rig_moved"`` the first sample after ``time_s`` whose restart
+    count exceeds the count at ``time_s`` (the rig move as the supervisor learns it;
+    ``time_s`` when no restart followed), and the orientation estimate must be valid again
+    at the resume (re-estimated, not only servoing on the old one). Never: ``(t_end -
+    time_s, False)``.
     """
     t = np.asarray(t, float)
     mode = np.asarray(mode, float).reshape(-1)
@@ -243,11 +245,14 @@ def time_to_resume(t, mode, restarts, time_s: float, cause: str) -> tuple[float,
     if start >= t.size:
         return 0.0, False
     detect = start
+    resumed = mode == float(Mode.TRACKING)
     if cause == "rig_moved":
-        restarts = np.asarray(restarts, float).reshape(-1)
+        status = np.asarray(orientation_status, float).reshape(-1, 5)
+        restarts = status[:, _RESTARTS]
         later = np.flatnonzero(restarts[start:] > restarts[start])
         detect = start + int(later[0]) if later.size else start
-    tracking = np.flatnonzero(mode[detect:] == float(Mode.TRACKING))
+        resumed = resumed & (status[:, 0] > 0.5)
+    tracking = np.flatnonzero(resumed[detect:])
     if tracking.size == 0:
         return float(t[-1] - time_s), False
     return float(t[detect + tracking[0]] - time_s), True
@@ -333,7 +338,7 @@ def compute_metrics(log: dict, scenario, wall_time_s: float, sim_time_s: float |
     wall = float(wall_time_s)
     resumes = []
     for time_s, cause in resume_events(scenario, float(t[-1]) if t.size else -np.inf):
-        delay, resumed = time_to_resume(t, log["mode"], status[:, _RESTARTS], time_s, cause)
+        delay, resumed = time_to_resume(t, log["mode"], status, time_s, cause)
         resumes.append({"time_s": time_s, "cause": cause, "time_to_resume_s": delay,
                         "resumed": resumed})
 

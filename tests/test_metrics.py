@@ -357,11 +357,16 @@ def test_time_to_resume_after_a_rig_move_waits_for_the_restart():
     restarts[t >= 4.125] = 1.0  # detected 0.125 s after the move starts
     log["orientation_status"][:, 3] = restarts
     log["mode"][(t >= 4.125) & (t < 4.75)] = 2.0  # HOLD_RIG_MOVED until the refit
+    log["orientation_status"][(t >= 4.125) & (t < 4.75), 0] = 0.0
     m = metrics.compute_metrics(log, hri_scenario(rig_move_times=[4.0]), wall_time_s=4.0)
     (event,) = m["resumes"]
     assert event["cause"] == "rig_moved"
     # From the move: 0.75 s; not 0, although the mode is still TRACKING at 4.0 s.
     assert event["time_to_resume_s"] == pytest.approx(0.75, abs=1e-12)
+    # Servoing again (after a hold limit) on the old estimate is not yet re-estimated.
+    log["orientation_status"][(t >= 4.75) & (t < 5.5), 0] = 0.0
+    m = metrics.compute_metrics(log, hri_scenario(rig_move_times=[4.0]), wall_time_s=4.0)
+    assert m["time_to_resume_s"] == pytest.approx(1.5, abs=1e-12)
     restarts[:] = 0.0  # an undetected move: nothing held, resumed at once
     log["orientation_status"][:, 3] = restarts
     log["mode"][:] = 0.0
