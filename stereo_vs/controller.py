@@ -264,6 +264,7 @@ def make_controller(scenario: Scenario) -> Controller:
             robot_regressor.evaluate, theta_initial, np.diag(g.Kd),
             g.Gamma * np.eye(theta_initial.size), np.diag(g.hold_damping), period_s=h,
             adapt=g.adapt, resume_blend_s=g.resume_blend_s,
+            hold_stiffness=np.diag(g.hold_stiffness),
         ),
     )
     for src, dst in (

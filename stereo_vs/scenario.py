@@ -265,6 +265,9 @@ class GainsConfig:
     # time after every switch to TRACKING [s] (0: switch at once).
     resume_blend_s: float = 0.0
     hold_damping: list[float] = _vec(60.0, 60.0, 20.0)  # [N m s/rad]
+    # Stiffness about the posture each hold began in [N m/rad] (0: gravity compensation
+    # and damping only, which lets the arm sink by the gravity estimate's error).
+    hold_stiffness: list[float] = _vec(0.0, 0.0, 0.0)
     wrist_Kp: list[float] = _vec(300.0, 200.0, 60.0)
     wrist_Ki: list[float] = _vec(50.0, 50.0, 10.0)
     wrist_Kd: list[float] = _vec(20.0, 10.0, 3.0)
@@ -398,7 +401,8 @@ def validate(s: Scenario) -> Scenario:
     _require_len(c.knowledge.principal_point_offset_px, 2, "knowledge.principal_point_offset_px")
     _require_len(c.knowledge.prior_rotation_axis, 3, "knowledge.prior_rotation_axis")
     g = c.gains
-    for name in ("Kp", "K1", "K2", "Kd", "hold_damping", "wrist_Kp", "wrist_Ki", "wrist_Kd"):
+    for name in ("Kp", "K1", "K2", "Kd", "hold_damping", "hold_stiffness", "wrist_Kp",
+                 "wrist_Ki", "wrist_Kd"):
         values = getattr(g, name)
         _require_len(values, 3, f"controller.gains.{name}")
         _require(all(v >= 0 for v in values), f"controller.gains.{name} must be >= 0")

@@ -27,15 +27,22 @@ def adaptation_rate(Y_r, S_q, Gamma) -> np.ndarray:
     return -apply_gain(Gamma, np.asarray(Y_r, dtype=float).T @ np.asarray(S_q, dtype=float))
 
 
-def hold_torque(Y_gravity, theta_hat, qdot, damping) -> np.ndarray:
-    """tau = Y_r(q, 0, 0, 0) Theta hat - D q' [N m] (METHOD_NOTES 13).
+def hold_torque(Y_gravity, theta_hat, qdot, damping, q_error=None, stiffness=0.0
+                ) -> np.ndarray:
+    """tau = Y_r(q, 0, 0, 0) Theta hat - D q' + K (q_hold - q) [N m] (METHOD_NOTES 13).
 
     Gravity compensation from the current estimate (``Y_gravity = Y_r(q, 0, 0, 0)``, i.e.
     G(q) per eq. 17 with zero nominal references) plus joint damping; no visual term.
+    ``q_error = q_hold - q`` [rad] with ``stiffness`` K [N m/rad] (default 0: none) holds the
+    posture the hold started in, against the gravity estimate's error (without it the arm
+    sinks at (G - G hat) / D).
     """
-    return np.asarray(Y_gravity, dtype=float) @ np.asarray(theta_hat, float) - apply_gain(
+    tau = np.asarray(Y_gravity, dtype=float) @ np.asarray(theta_hat, float) - apply_gain(
         damping, qdot
     )
+    if q_error is not None:
+        tau = tau + apply_gain(stiffness, q_error)
+    return tau
 
 
 def resume_blend_weight(time_since_resume_s, blend_s) -> float:

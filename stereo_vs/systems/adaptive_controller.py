@@ -53,7 +53,8 @@ class AdaptiveRegressorController(LeafSystem):
         (eq. 26); the update does Theta hat += h (-Gamma Y_r^T S_q) (eq. 27, explicit Euler),
         unless ``adapt=False`` (the no-adaptation variant).
       - any HOLD_*: Y_g = regressor(q, 0, 0, 0); tau = Y_g Theta hat - D qdot
-        (METHOD_NOTES 13: gravity compensation + damping); adaptation frozen.
+        + K (q_hold - q) (METHOD_NOTES 13: gravity compensation + damping, plus an optional
+        stiffness about the posture q_hold at which the hold began); adaptation frozen.
       - for ``resume_blend_s`` after each switch to TRACKING (bumpless resume):
         tau = (1 - w) tau_hold + w tau_track and Theta hat' scaled by w, with
         w = smoothstep(time since the switch / resume_blend_s)
@@ -71,6 +72,8 @@ class AdaptiveRegressorController(LeafSystem):
         period_s: update period [s].
         adapt: False disables eq. (27).
         resume_blend_s: blend time after a resume [s]; 0 switches at once.
+        hold_stiffness: K of the hold torque [N m/rad]: scalar, (3,) or 3x3; 0 (default):
+            gravity compensation and damping only.
     """
 
     def __init__(
@@ -83,6 +86,7 @@ class AdaptiveRegressorController(LeafSystem):
         period_s=1e-3,
         adapt=True,
         resume_blend_s=0.0,
+        hold_stiffness=0.0,
     ):
         super().__init__()
         self._regressor = regressor
@@ -95,6 +99,7 @@ class AdaptiveRegressorController(LeafSystem):
         self._period_s = float(period_s)
         self._adapt = bool(adapt)
         self._resume_blend_s = float(resume_blend_s)
+        self._hold_stiffness = diagonal_as_vector(hold_stiffness)
 
         self._inputs = {
             name: self.DeclareVectorInputPort(name, size)
@@ -105,8 +110,9 @@ class AdaptiveRegressorController(LeafSystem):
         self._theta_index = self.DeclareDiscreteState(BasicVector(theta_initial))
         self._tau_index = self.DeclareDiscreteState(3)  # last finite torque [N m]
         self._status_index = self.DeclareDiscreteState(BasicVector([0.0, 1.0]))
-        # [time of the last switch to TRACKING (s), mode at the last update (-1: none)]
-        self._resume_index = self.DeclareDiscreteState(BasicVector([0.0, -1.0]))
+        # [time of the last switch to TRACKING (s), mode at the last update (-1: none),
+        #  q_hold (3): the servoed joints when the last hold began (rad)]
+        self._resume_index = self.DeclareDiscreteState(BasicVector([0.0, -1.0, 0.0, 0.0, 0.0]))
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
 
         self._cache = self.DeclareCacheEntry(
@@ -149,15 +155,18 @@ class AdaptiveRegressorController(LeafSystem):
                 if weight < 1.0:  # bumpless resume: blend from the hold torque
                     zero = np.zeros(3)
                     Y_g = np.asarray(self._regressor(u["q"], zero, zero, zero), dtype=float)
-                    tau_hold = adaptive.hold_torque(Y_g, theta_hat, u["qdot"],
-                                                    self._hold_damping)
+                    tau_hold = adaptive.hold_torque(
+                        Y_g, theta_hat, u["qdot"], self._hold_damping,
+                        self._q_hold(context, mode) - u["q"], self._hold_stiffness)
                     tau = adaptive.blended_torque(tau_hold, tau, weight)
                     theta_dot = weight * theta_dot
                     Y_r = np.vstack([Y_r, Y_g])  # both checked for finiteness below
             else:
                 zero = np.zeros(3)
                 Y_r = np.asarray(self._regressor(u["q"], zero, zero, zero), dtype=float)
-                tau = adaptive.hold_torque(Y_r, theta_hat, u["qdot"], self._hold_damping)
+                tau = adaptive.hold_torque(
+                    Y_r, theta_hat, u["qdot"], self._hold_damping,
+                    self._q_hold(context, mode) - u["q"], self._hold_stiffness)
         ok = bool(
             np.isfinite(Y_r).all() and np.isfinite(tau).all() and np.isfinite(theta_dot).all()
         )
@@ -168,17 +177,25 @@ class AdaptiveRegressorController(LeafSystem):
 
     def _resume_time(self, context) -> float:
         """When the mode last became TRACKING; now if it becomes TRACKING on this tick."""
-        resume_time, previous = context.get_discrete_state(self._resume_index).get_value()
+        resume_time, previous = context.get_discrete_state(self._resume_index).get_value()[:2]
         mode = mode_from_value(self._inputs["mode"].Eval(context))
         if mode == Mode.TRACKING and previous != float(Mode.TRACKING):
             return context.get_time()
         return resume_time
 
+    def _q_hold(self, context, mode) -> np.ndarray:
+        """The posture the current hold began in; q itself on the tick a hold begins."""
+        memory = context.get_discrete_state(self._resume_index).get_value()
+        previous = memory[1]
+        if mode != Mode.TRACKING and (previous == float(Mode.TRACKING) or previous < 0.0):
+            return self._inputs["q"].Eval(context).copy()
+        return memory[2:5].copy()
+
     def _update(self, context, discrete_state):
         result = self._cache.Eval(context)
         mode = mode_from_value(self._inputs["mode"].Eval(context))
         discrete_state.get_mutable_vector(self._resume_index).SetFromVector(
-            [self._resume_time(context), float(mode)])
+            [self._resume_time(context), float(mode), *self._q_hold(context, mode)])
         theta_hat = context.get_discrete_state(self._theta_index).get_value()
         count, _ = context.get_discrete_state(self._status_index).get_value()
         if result["ok"]:

@@ -88,3 +88,30 @@ def test_rig_moved_latch_clears_after_max_hold_without_a_valid_fit():
     latched, ref, latch = modes.rig_moved_update(invalid, 0.0, -1.0, 2.0, 0.03)
     latched, *_ = modes.rig_moved_update(invalid, ref, latch, 2.0 + 1e6, 0.03)
     assert latched
+
+
+def test_hold_stiffness_pulls_back_to_the_posture_the_hold_began_in(theta):
+    K = np.array([300.0, 200.0, 100.0])
+    dut = AdaptiveRegressorController(robot_regressor.evaluate, theta, 400.0, 0.02, 60.0,
+                                      hold_stiffness=np.diag(K))
+    context = dut.CreateDefaultContext()
+    q0 = np.array([-0.3, 0.5, 2.1])
+    for name, value in (("q", q0), ("qdot", np.zeros(3)), ("qr_dot", np.zeros(3)),
+                        ("qr_ddot", np.zeros(3)), ("S_q", np.zeros(3)),
+                        ("mode", [float(Mode.TRACKING)])):
+        dut.GetInputPort(name).FixValue(context, np.asarray(value, float))
+    _update(dut, context)  # tracking at q0
+    dut.GetInputPort("mode").FixValue(context, [float(Mode.HOLD_TARGET_LOST)])
+    zero = np.zeros(3)
+    gravity = robot_regressor.evaluate(q0, zero, zero, zero) @ theta
+    np.testing.assert_allclose(dut.GetOutputPort("tau_servo").Eval(context), gravity,
+                               rtol=1e-12)  # no pull on the tick the hold begins
+    _update(dut, context)  # the hold latched q0
+    q1 = q0 + np.array([0.01, -0.02, 0.03])
+    dut.GetInputPort("q").FixValue(context, q1)
+    expected = robot_regressor.evaluate(q1, zero, zero, zero) @ theta + K * (q0 - q1)
+    np.testing.assert_allclose(dut.GetOutputPort("tau_servo").Eval(context), expected,
+                               rtol=1e-12)
+    _update(dut, context)  # still the same hold: q_hold stays q0, not q1
+    np.testing.assert_allclose(dut.GetOutputPort("tau_servo").Eval(context), expected,
+                               rtol=1e-12)
