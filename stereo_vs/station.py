@@ -22,6 +22,11 @@ reads any of it except through the ports below, which are the same on the real r
     - truth.clearance
     - query_object
 
+With ``target.kind: sliders`` (the interactive notebook) the station has two more inputs,
+``target_offset_W`` and ``rig_offset_W`` (3 each, m, world): the person's cube at
+``target.static_position`` plus the first, the rig's scheduled pose translated by the second;
+unfixed inputs are zero offsets.
+
 Units: rad, rad/s, N m, px, m. ``truth.*`` ports exist for logging and metrics only;
 ``truth.clearance`` is [min obstacle distance, min self distance, min table clearance (m),
 elbow margin (deg)] of the true arm (``ClearanceMonitor``).
@@ -244,6 +249,9 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
 
     # Exported names (the robot's and the cameras' are the hardware's names too).
     builder.ExportInput(actuator.GetInputPort("tx90.torque_commanded"), "tx90.torque_commanded")
+    if scenario.target.kind == "sliders":  # the interactive notebook's person and rig inputs
+        builder.ExportInput(target_motion.GetInputPort("target_offset_W"), "target_offset_W")
+        builder.ExportInput(rig_motion.GetInputPort("rig_offset_W"), "rig_offset_W")
     builder.ExportOutput(state_split.get_output_port(0), "tx90.position_measured")
     builder.ExportOutput(state_split.get_output_port(1), "tx90.velocity_measured")
     builder.ExportOutput(actuator.GetOutputPort("tx90.torque_measured"), "tx90.torque_measured")

@@ -46,6 +46,8 @@ class TargetMotion(LeafSystem):
     .. pydrake_system::
 
         name: TargetMotion
+        input_ports:
+        - target_offset_W (kind "sliders" only)
         output_ports:
         - p_W_target
         - p_W_target_visible
@@ -55,6 +57,11 @@ class TargetMotion(LeafSystem):
     NaN while the target is occluded (the cameras turn a NaN point into an invalid
     measurement: that is how occlusions reach the pinhole cameras). While occluded the cube's
     geometry is moved 100 m down, out of the rendered cameras' view.
+
+    Kind ``"sliders"`` (the interactive notebook): the cube sits at ``static_position`` plus
+    the vector input ``target_offset_W`` [m, world]; left unconnected (and unfixed) the offset
+    is zero. The system never reads Meshcat: whoever drives the input (the notebook's slider
+    loop, a scripted path, a test) owns that, so the station stays deterministic.
     """
 
     def __init__(self, scene_graph, target_config, seed=0):
@@ -71,6 +78,11 @@ class TargetMotion(LeafSystem):
             self._wp_t = [w.time_s for w in target_config.waypoints]
             self._wp_p = [w.position for w in target_config.waypoints]
         self._occlusions = [tuple(o) for o in target_config.occlusions]
+        self._offset = None
+        prerequisites = {self.time_ticket()}
+        if kind == "sliders":
+            self._offset = self.DeclareVectorInputPort("target_offset_W", 3)
+            prerequisites.add(self._offset.ticket())
         # One evaluation per time step, shared by every output (SceneGraph pulls the pose at
         # every plant step, the cameras and loggers pull the position).
         self._position_cache = self.DeclareCacheEntry(
@@ -79,7 +91,7 @@ class TargetMotion(LeafSystem):
                 allocate=lambda: AbstractValue.Make(np.zeros(3)),
                 calc=self._calc_position_cache,
             ),
-            {self.time_ticket()},
+            prerequisites,
         )
         ticket = {self._position_cache.ticket()}
         self.DeclareVectorOutputPort("p_W_target", 3, self._calc_position,
@@ -104,10 +116,10 @@ class TargetMotion(LeafSystem):
         return self._source_id
 
     def position(self, t: float) -> np.ndarray:
-        """The target's world position [m] at time t."""
+        """The target's world position [m] at time t (kind "sliders": without the offset)."""
         c = self._config
         tau = max(0.0, t - c.start_time_s)
-        if self._kind == "static":
+        if self._kind in ("static", "sliders"):
             return np.asarray(c.static_position, float)
         if self._kind == "circle":
             p, _, _ = trajectories.circle(
@@ -123,7 +135,10 @@ class TargetMotion(LeafSystem):
         return any(start <= t < end for start, end in self._occlusions)
 
     def _calc_position_cache(self, context, value):
-        value.set_value(self.position(context.get_time()))
+        p = self.position(context.get_time())
+        if self._offset is not None and self._offset.HasValue(context):
+            p = p + self._offset.Eval(context)
+        value.set_value(p)
 
     def _calc_position(self, context, output: BasicVector):
         output.SetFromVector(self._position_cache.Eval(context))
@@ -191,6 +206,8 @@ class RigMotion(LeafSystem):
     .. pydrake_system::
 
         name: RigMotion
+        input_ports:
+        - rig_offset_W (optional)
         output_ports:
         - X_WCl
         - X_WCl_vector
@@ -199,19 +216,24 @@ class RigMotion(LeafSystem):
     ``X_WCl`` is an abstract RigidTransform; ``X_WCl_vector`` is [R_WCl row-major (9),
     p_WCl (3)] for logging. The rig's two camera bodies are SceneGraph geometry on one frame
     at Cl, so rendered cameras can be attached to it.
+
+    ``rig_offset_W`` [m, world] (optional; unconnected and unfixed: zero) translates the
+    scheduled pose, for the interactive notebook's rig slider. Like ``TargetMotion``'s offset
+    it is an ordinary input: the system never reads Meshcat.
     """
 
     def __init__(self, scene_graph, cameras_config, p_ClCr):
         super().__init__()
         self._keyframes = rig_keyframes(cameras_config)
         self._static_poses = rig_static_poses(self._keyframes)
+        self._offset = self.DeclareVectorInputPort("rig_offset_W", 3)
         self._pose_cache = self.DeclareCacheEntry(
             "X_WCl",
             ValueProducer(
                 allocate=lambda: AbstractValue.Make(RigidTransform()),
                 calc=self._calc_pose_cache,
             ),
-            {self.time_ticket()},
+            {self.time_ticket(), self._offset.ticket()},
         )
         ticket = {self._pose_cache.ticket()}
         self.DeclareAbstractOutputPort(
@@ -253,7 +275,11 @@ class RigMotion(LeafSystem):
         return RigidTransform(RotationMatrix(R), p)
 
     def _calc_pose_cache(self, context, value):
-        value.set_value(self.pose(context.get_time()))
+        X_WCl = self.pose(context.get_time())
+        if self._offset.HasValue(context):
+            X_WCl = RigidTransform(X_WCl.rotation(),
+                                   X_WCl.translation() + self._offset.Eval(context))
+        value.set_value(X_WCl)
 
     def _calc_X_WCl(self, context, output):
         output.set_value(self._pose_cache.Eval(context))
