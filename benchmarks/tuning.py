@@ -400,30 +400,66 @@ def _encoder_random_walk(value):
     return apply, restore
 
 
-# Code changes this tuning cannot make (stereo_vs/control, stereo_vs/systems belong to
-# others), measured by monkeypatching a worker process for one run: (label, patch, args).
+def _plant_effort_limit(value):
+    """Patch: the simulated plant's JointActuator effort limits (the URDF's ``effort``) set to
+    ``value``. A discrete MultibodyPlant clamps its actuation input to them, so
+    ``robot.torque_limits_lifted`` (which lifts only the drive model and the controller's
+    clip) does not lift the plant's own limit."""
+    from stereo_vs.robot import tx90
+
+    original = tx90.add_tx90
+
+    def add_tx90_unlimited(plant, *a, **kw):
+        model = original(plant, *a, **kw)
+        for index in plant.GetJointActuatorIndices():  # (the per-model overload needs Finalize)
+            actuator = plant.get_mutable_joint_actuator(index)
+            if actuator.joint().model_instance() == model:
+                actuator.set_effort_limit(value)
+        return model
+
+    def apply():
+        tx90.add_tx90 = add_tx90_unlimited
+
+    def restore():
+        tx90.add_tx90 = original
+
+    return apply, restore
+
+
+# Code changes this tuning cannot make (stereo_vs/control, stereo_vs/systems, the station
+# belong to others), measured by monkeypatching a worker process for one run:
+# (label, patch, value, scenario).
 PATCHES = [
-    ("EncoderModel.position_random_walk 1e-3", _encoder_random_walk, 1e-3),
-    ("EncoderModel.position_random_walk 1e-2", _encoder_random_walk, 1e-2),
+    ("EncoderModel.position_random_walk 1e-3", _encoder_random_walk, 1e-3, SCENARIO),
+    ("EncoderModel.position_random_walk 1e-2", _encoder_random_walk, 1e-2, SCENARIO),
+    ("paper_circle, plant effort limits lifted", _plant_effort_limit, np.inf, "paper_circle"),
+    ("paper_circle, plant effort limits lifted, EncoderModel.position_random_walk 1e-3",
+     None, None, "paper_circle"),
 ]
 
 
 def patched_full_run(patch_index, overrides) -> dict:
-    _, patch, value = PATCHES[patch_index]
-    apply, restore = patch(value)
-    apply()
+    _, patch, value, name = PATCHES[patch_index]
+    if patch is None:  # both patches
+        patches = [_plant_effort_limit(np.inf), _encoder_random_walk(1e-3)]
+    else:
+        patches = [patch(value)]
+    for apply, _ in patches:
+        apply()
     try:
-        return full_run(overrides, SCENARIO, None, True)
+        return full_run(overrides, name, None, True)
     finally:
-        restore()
+        for _, restore in patches:
+            restore()
 
 
 def stage_patches(args) -> dict:
     results = _map(patched_full_run, [(k, []) for k in range(len(PATCHES))], args.workers)
     out = {}
-    for (label, _, value), result in zip(PATCHES, results, strict=True):
+    for (label, _, value, _), result in zip(PATCHES, results, strict=True):
         m = result["metrics"]
-        out[label] = dict(move_recovery(result), patch_value=value,
+        out[label] = dict(move_recovery(result), patch_value=str(value),
+                          max_torque_fraction=m["max_torque_fraction"],
                           steady_task_error_rms_mm=m["steady_task_error_rms_mm"],
                           saturation_fraction=m["saturation_fraction"],
                           task_rms_mm_by_segment=result["task_rms_mm_by_segment"])

@@ -26,21 +26,38 @@ target:
     radius: 0.2
     omega: 10.0
     ramp_s: 1.0
+# Cameras and rig poses as in tx90_circle (see its comment and benchmarks/tuning.py).
 cameras:
+  baseline_m: 0.5
+  vergence_deg: 10.0
+  left: {fx: 2000.0, fy: 2000.0, cx: 1224.0, cy: 1024.0, width: 2448, height: 2048}
+  right: {fx: 2000.0, fy: 2000.0, cx: 1224.0, cy: 1024.0, width: 2448, height: 2048}
   rig_poses:
     - time_s: 0.0
-      position: [1.4, -1.6, 1.0]
+      position: [1.08, -1.42, 0.88]
       look_at: [0.0, -0.8, 0.5]
     - time_s: 4.0
-      position: [1.45, -1.35, 1.05]
+      position: [1.15, -1.25, 0.92]
       look_at: [0.0, -0.85, 0.45]
       roll_deg: 4.0
     - time_s: 7.0
-      position: [1.25, -1.85, 0.95]
+      position: [0.98, -1.60, 0.86]
       look_at: [0.05, -0.75, 0.55]
       roll_deg: -3.0
+# Gains and estimation as tx90_circle except q_jerk: the circle's jerk r w^3 is 200 m/s^3 at
+# w = 10 (23x tx90_circle's), and the target EKF's lag needs a faster filter: with the plant's
+# effort clamp lifted by a patch (benchmarks/tuning.py, stage patches), the task RMS before
+# the first rig move is 123 mm at q_jerk 50, 10 mm at 1000, 7 mm at 5000.
 controller:
   q_wrist_deg: [0.0, 33.8, 0.0]
+  gains:
+    Kp: [30.0, 30.0, 30.0]
+    K1: [4.0, 4.0, 4.0]
+    K2: [10.0, 10.0, 10.0]
+  estimation:
+    ekf_q_jerk: 5000.0
+    ekf_gate_probability: 0.99
+    orientation_min_spread_m: 0.01
   supervisor:
     hold_on_rig_moved: false
   virtual_camera:

@@ -58,6 +58,18 @@ cameras:
       position: [0.98, -1.60, 0.86]
       look_at: [0.05, -0.75, 0.55]
       roll_deg: -3.0
+# Gains and estimation (benchmarks/tuning.py; results in benchmarks/results/tuning.json):
+# the target EKF's q_jerk sets the trade between its lag on the circle (noise-free, the lag
+# alone costs 7 mm at q_jerk 50 with the old gains) and the 30 ms jumps of its velocity and
+# acceleration, which the feed-forward passes to the torque (J1 jumps of ~150 N m per frame)
+# and which saturate the drives near the circle's 80 % torque peaks; 50 is the best trade
+# with Kp = 30. Kp 12 -> 30 halves the loop error; K1 = 4 (8 is 0.5 mm better before the rig
+# moves but winds up while the loop saturates after one); K2, kappa, Kd: no clear gain.
+# gate 0.99 (was 0.999): at a rig move both EKFs now reject 5 jumped frames in a row and
+# re-initialise together; with 0.999 the target EKF accepted a jumped frame after its
+# covariance grew, diverged (273 mm) and the arm saturated (193 mm peak, now 14 mm).
+# orientation_min_spread_m 0.01: the Kabsch fit after a rig move is accepted ~0.2 s sooner;
+# best segment RMS over seeds 1-3.
 controller:
   q_wrist_deg: [0.0, 33.8, 0.0]
   gains:
@@ -67,7 +79,7 @@ controller:
   estimation:
     ekf_q_jerk: 50.0
     ekf_gate_probability: 0.99
-    orientation_min_spread_m: 0.02
+    orientation_min_spread_m: 0.01
   supervisor:
     hold_on_rig_moved: false
   virtual_camera:
