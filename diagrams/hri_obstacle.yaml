@@ -4,9 +4,16 @@
 # (0.06 m band) holds the wrist off the ball while the cube is behind it, and the arm then
 # slides over it and tracks the cube again.
 #
-# Numbers (tests/test_hri_constraints.py, provisional run times on the shared 2-core machine):
-#   with the obstacle force: NUMBERS_ON
-#   obstacle force off (controller.constraints.obstacles.enabled=false): NUMBERS_OFF
+# Numbers (benchmarks/hri_constraints.py; bounds: tests/test_hri_constraints.py; wall times
+# provisional, shared 2-core machine):
+#   with the obstacle force:
+#     min obstacle distance 13 mm (bound 5), no contact; largest
+#     task error 116 mm (held off the ball while the cube is inside it), final 16.9 mm at
+#     t = 2.4 s (bound 30, still converging); 2.4 s simulated in 4.8 s.
+#   obstacle force off (controller.constraints.obstacles.enabled=false):
+#     min obstacle distance -1.1 mm, in contact for 0.4 s;
+#     final error 6.1 mm; 3.6 s wall.
+#
 # Common settings of the hri_* constraint scenarios (placement, rig, softer gains, the force
 # shapes and why their bounds exceed twice the torque limits): see hri_singularity.yaml.
 name: hri_obstacle

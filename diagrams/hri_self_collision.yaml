@@ -4,9 +4,17 @@
 # self-collision force (signed distances between non-adjacent links, acting at the closest
 # points of both) keeps the wrist off the base and link_1.
 #
-# Numbers (tests/test_hri_constraints.py, provisional run times on the shared 2-core machine):
-#   with the self-collision force: NUMBERS_ON
-#   self-collision force off (controller.constraints.self_collision.enabled=false): NUMBERS_OFF
+# Numbers (benchmarks/hri_constraints.py; bounds: tests/test_hri_constraints.py; wall times
+# provisional, shared 2-core machine):
+#   with the self-collision force:
+#     min self distance 60.5 mm (bound 10), no contact, table 69 mm;
+#     final task error 95 mm (the target is inside the forbidden zone); 2.2 s simulated in
+#     6.8 s (a loaded moment; ~4 s otherwise).
+#   self-collision force off (controller.constraints.self_collision.enabled=false):
+#     min self distance -0.7 mm, marker against the base
+#     column for 1.08 s; final error 6.5 mm (it reaches the target by pressing on the base);
+#     5.1 s wall.
+#
 # Common settings of the hri_* constraint scenarios (placement, rig, softer gains, the force
 # shapes and why their bounds exceed twice the torque limits): see hri_singularity.yaml.
 name: hri_self_collision

@@ -4,9 +4,16 @@
 # barrier the servo straightens the arm through the elbow singularity q3 = 0 (and beyond, the
 # elbow flips); the joint-space elbow barrier (30 deg band) stops it short of it.
 #
-# Numbers (tests/test_hri_constraints.py, provisional run times on the shared 2-core machine):
-#   with the barrier: NUMBERS_ON
-#   elbow barrier off (controller.constraints.elbow.enabled=false): NUMBERS_OFF
+# Numbers (benchmarks/hri_constraints.py; bounds: tests/test_hri_constraints.py; wall times
+# provisional, shared 2-core machine):
+#   with the barrier:
+#     min elbow margin 18.1 deg (bound 15); final task error 213 mm (the
+#     target stays out of reach); last 0.5 s: RMS joint 1-3 speed [1.7, 2.1, 1.7] deg/s, q3
+#     peak-to-peak 0.3 deg; no contact (table 187 mm, self 143 mm); 2.4 s simulated in 3.4 s.
+#   elbow barrier off (controller.constraints.elbow.enabled=false):
+#     min elbow margin 0.39 deg: the arm straightens through
+#     q3 = 0 and the elbow flips (q3 peak-to-peak 46 deg in the last 0.5 s), the flailing arm
+#     then touches the table (-1.1 mm); 3.6 s wall.
 #   No oscillation: over the last 0.5 s the RMS of the joint 1-3 velocities and the
 #   peak-to-peak of q3 stay below the bounds of the test.
 #

@@ -3,11 +3,18 @@
 # table force acts on every link's closest point (not only the end-effector), so the wrist and
 # the forearm stay above the top; the servo's error stays open (the target is unreachable).
 #
-# Numbers (tests/test_hri_constraints.py, provisional run times on the shared 2-core machine):
-#   with the table force: NUMBERS_ON
-#   table force off (controller.constraints.table.enabled=false): NUMBERS_OFF
+# Numbers (benchmarks/hri_constraints.py; bounds: tests/test_hri_constraints.py; wall times
+# provisional, shared 2-core machine):
+#   with the table force:
+#     min table clearance 31.6 mm (bound 10), no contact; final task
+#     error 283 mm (the target is unreachable; the force on the tool pushes the wrist J5 from
+#     34 to ~105 deg and the arm stretches to 15 deg elbow margin); 2.2 s simulated in 4.2 s.
+#   table force off (controller.constraints.table.enabled=false):
+#     min table clearance -2.9 mm, in contact for 1.41 s
+#     of the 2.2 s; 6.1 s wall.
 #   Without the force the arm lands on the table: the simulated plant has collision geometry
 #   on the table and the arm, so contact stops it with a small penetration (point contact).
+#
 # Common settings of the hri_* constraint scenarios (placement, rig, softer gains, the force
 # shapes and why their bounds exceed twice the torque limits): see hri_singularity.yaml.
 name: hri_table

@@ -109,7 +109,9 @@ def test_self_collision_force_keeps_the_links_apart():
 def test_self_collision_twin_without_the_force_folds_the_arm_into_itself():
     _, log, m = _run("hri_self_collision", "controller.constraints.self_collision.enabled=false")
     assert not m["nan_detected"]
+    # The marker presses into the base column (contact between the simulated links).
     assert m["min_self_distance_m"] < 0.0
+    assert _contact_time_s(log, 1) >= 0.2
 
 
 # ---- hri_obstacle (Fig. 5b, 6f) --------------------------------------------------------
@@ -130,3 +132,4 @@ def test_obstacle_twin_without_the_force_hits_the_ball():
                      "duration_s=1.2")
     assert not m["nan_detected"]
     assert m["min_obstacle_distance_m"] < 0.0
+    assert _contact_time_s(log, 0) >= 0.1
