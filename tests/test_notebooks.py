@@ -10,6 +10,7 @@ from nbclient import NotebookClient
 NOTEBOOK_DIR = Path(__file__).resolve().parent.parent / "notebooks"
 NOTEBOOKS = sorted(NOTEBOOK_DIR.glob("*.ipynb"))
 PARAMETER = re.compile(r"^DURATION = None\b", re.MULTILINE)
+SCRIPTED = re.compile(r"^SCRIPTED = False\b", re.MULTILINE)  # interactive notebooks
 SHORT_DURATION_S = 0.3
 
 
@@ -29,12 +30,14 @@ def test_notebook_is_committed_without_outputs(path):
 
 
 def shortened(path, duration_s):
-    """The notebook with its ``parameters`` cell set to ``DURATION = duration_s``."""
+    """The notebook with its ``parameters`` cell set to ``DURATION = duration_s`` (and
+    ``SCRIPTED = True`` where the notebook has that switch: no person at the sliders)."""
     nb = nbformat.read(path, as_version=4)
     cells = [c for c in nb.cells if "parameters" in c.metadata.get("tags", [])]
     assert len(cells) == 1, f"{path.name} needs exactly one cell tagged 'parameters'"
     source = cells[0].source
     assert PARAMETER.search(source), f"{path.name}'s parameter cell must set DURATION = None"
+    source = SCRIPTED.sub("SCRIPTED = True", source)
     cells[0].source = PARAMETER.sub(f"DURATION = {duration_s!r}", source)
     return nb
 
@@ -53,3 +56,7 @@ def test_notebook_runs_shortened(path, tmp_path):
         assert f"{SHORT_DURATION_S:.2f} s simulated" in text
         assert '"steady_task_error_rms_mm"' in text
         assert any("image/png" in o.get("data", {}) for o in outputs)
+    if path.name == "hri.ipynb":  # the scripted person ran, and the metrics were printed
+        text = "".join(o.get("text", "") for o in outputs if o.output_type == "stream")
+        assert f"{SHORT_DURATION_S:.2f} s simulated" in text
+        assert '"nan_detected": false' in text
