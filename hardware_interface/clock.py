@@ -90,6 +90,15 @@ class Pacer:
         self._starts.append(t)
         return t
 
+    def begin(self, k: int) -> float:
+        """Records cycle ``k`` as due and begun now, without waiting (a lockstep loop)."""
+        t = now()
+        if self.start_s is None:
+            self.start(t)
+        self._dues.append(t)
+        self._starts.append(t)
+        return t
+
     def done(self) -> float:
         """Marks the end of the current cycle's work; returns that time."""
         t = now()

@@ -9,14 +9,25 @@ machine, so a 1 ms controller cannot keep up in real time there, while 4 ms (the
 clients' cycle) leaves margin (``benchmarks/deploy_jitter.py`` measures it).
 
 Real time: cycle ``k`` is run when it is due on ``CLOCK_MONOTONIC``
-(:class:`hardware_interface.clock.Pacer`, its phase set just after a robot status arrives):
-``Simulator.AdvanceTo(k * cycle_s + 2 split)`` processes, back to back, the receive of the
-statuses and the tracker poll at ``k cycle_s - split``, the controller tick at ``k cycle_s``
-and the send of the command at ``k cycle_s + split`` (:func:`build_deployment`), and
+(:class:`hardware_interface.clock.Pacer`, its phase set just after a robot status arrives,
+and the Simulator's time set to that status's robot time ``t0``, so the controller's clock
+is the robot's): ``Simulator.AdvanceTo(t0 + k * cycle_s + 2 split)`` processes, back to
+back, the receive of the statuses and the tracker poll at ``k cycle_s - split``, the
+controller tick at ``k cycle_s`` and the send of the command at ``k cycle_s + split``
+(:func:`build_deployment`; times from ``t0``), and
 returns; a late cycle runs at once. So the torque computed from a status leaves in the same
 cycle and reaches the robot before its next cycle: one cycle from measurement to applied
 torque, as with the public LLI clients (the simulation has none: its controller reads the
 plant's state at its tick).
+
+Lockstep (``--lockstep MS``, with ``emulate --lockstep``): each cycle starts when the
+robot's next status arrives (at most ``MS`` later) instead of when the wall clock says, and
+capture times are taken in the robot's clock, deploy's own; the closed loop is the same as
+in real time, without depending on the machine keeping up (the loopback tracking test uses
+it). It assumes no datagram is lost: a lost command makes deploy run one cycle more than
+the robot, after which deploy's clock is a cycle off the robot's (counted in
+``cycle_stats.json`` as ``cycles_off_robot_time``, which in real time counts the cycles
+whose newest status is not the robot's current one).
 
 Safety: ``LliRobot`` sends HOLD whenever the robot is unavailable (stale status, or the
 robot reports no power / brakes / stopped). Deploy reports every change of availability
@@ -41,6 +52,7 @@ import json
 import sys
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 
@@ -87,11 +99,13 @@ def split_s(cycle_s: float) -> float:
 
 def build_deployment(scenario, robot_address, tracker_bind, session_id: int,
                      cycle_s: float = 0.004, watchdog_cycles: int = 5,
-                     tracker_source=None, *, allow_remote: bool = False) -> Deployment:
+                     tracker_source=None, *, capture_clock: str = "monotonic",
+                     allow_remote: bool = False) -> Deployment:
     """LliRobot + TrackerReceiver + controller, wired by name, with loggers.
 
     The receiver converts capture times from the shared monotonic clock (PROTOCOL.md
-    section 3). Per cycle ``k``: the receiver polls and ``LliRobot`` receives at
+    section 3), or passes them through with ``capture_clock="simulator"`` (lockstep). Per
+    cycle ``k``: the receiver polls and ``LliRobot`` receives at
     ``k cycle_s - split``, the controller ticks at ``k cycle_s``, ``LliRobot`` sends at
     ``k cycle_s + split`` (:func:`split_s`): the torque computed from a status leaves in the
     same cycle.
@@ -110,7 +124,7 @@ def build_deployment(scenario, robot_address, tracker_bind, session_id: int,
                    split_s=split, allow_remote=allow_remote)
     try:
         receiver = TrackerReceiver(tracker_bind, session_id, period_s=cycle_s,
-                                   tracker_address=tracker_source, capture_clock="monotonic",
+                                   tracker_address=tracker_source, capture_clock=capture_clock,
                                    offset_s=cycle_s - split, allow_remote=allow_remote)
     except (OSError, ValueError):
         lli.close()
@@ -129,8 +143,8 @@ def build_deployment(scenario, robot_address, tracker_bind, session_id: int,
                for key, port in CONTROLLER_LOGS.items()}
     for key, port in ROBOT_LOGS.items():
         loggers[key] = LogVectorOutput(r.GetOutputPort(port), builder, period)
-    loggers["tracker_status"] = LogVectorOutput(t.GetOutputPort("tracker_status"), builder,
-                                                period)
+    for name in ("tracker_status", "target_stereo_pixels", "end_effector_stereo_pixels"):
+        loggers[name] = LogVectorOutput(t.GetOutputPort(name), builder, period)
     diagram = builder.Build()
     diagram.set_name(f"deploy:{scenario.name}")
     return Deployment(diagram, lli, receiver, controller, loggers)
@@ -195,6 +209,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--truth", type=Path, metavar="FILE",
                         help="the emulator's --truth-out file, for the task error")
     parser.add_argument("--truth-wait", type=float, default=5.0, metavar="S")
+    parser.add_argument("--lockstep", type=float, metavar="MS",
+                        help="not real time: each cycle starts on the robot's next status (at "
+                        "most MS later; with emulate --lockstep and a longer MS there)")
     parser.add_argument("--allow-remote", action="store_true",
                         help="allow binding / sending to non-loopback addresses")
 
@@ -213,20 +230,22 @@ def run(args, scenario, out=sys.stdout) -> int:
     from hardware_interface.tracker_receiver import tracker_status_dict
     from stereo_vs.metrics import compute_metrics
     from stereo_vs.simulation import collect_log
+    from stereo_vs.station import base_pose
 
     cycle_s = 1e-3 * args.cycle_ms
     duration = scenario.duration_s if args.duration is None else float(args.duration)
     source = None if args.tracker_source is None else parse_udp_url(args.tracker_source)
     deployment = build_deployment(
         scenario, parse_udp_url(args.robot), parse_udp_url(args.tracker), args.session,
-        cycle_s, args.watchdog_cycles, source, allow_remote=args.allow_remote)
+        cycle_s, args.watchdog_cycles, source,
+        capture_clock="monotonic" if args.lockstep is None else "simulator",
+        allow_remote=args.allow_remote)
     try:
         lli, diagram = deployment.lli, deployment.diagram
         simulator = Simulator(diagram)
         context = simulator.get_mutable_context()
         lli_context = lli.GetMyContextFromRoot(context)
         status_port = lli.GetOutputPort("robot_status")
-        simulator.Initialize()
         _emit(out, "ready", robot=list(parse_udp_url(args.robot)), robot_bind=list(lli.address),
               tracker_bind=list(deployment.receiver.address), cycle_s=cycle_s,
               controller_period_s=scenario.controller.period_s,
@@ -238,30 +257,47 @@ def run(args, scenario, out=sys.stdout) -> int:
         if not lli.wait_for_robot(lli_context, timeout_s=args.wait):
             _emit(out, "robot_not_available", waited_s=args.wait)
             return 1
-        # Start the cycles just after a status arrives: the robot sends at the start of its
-        # cycle, so the command computed from it arrives before the robot's next cycle (one
-        # cycle from measurement to applied torque, as with the public LLI clients). Both
+        # Start the cycles just after a status arrives, at the robot's time: the robot sends
+        # at the start of its cycle, so the command computed from it arrives before the
+        # robot's next cycle (one cycle from measurement to applied torque, as with the
+        # public LLI clients), and the controller's periodic events (the orientation
+        # estimator's, tied to the camera period) fall where they do in simulation. Both
         # ends pace on CLOCK_MONOTONIC with the same period, so the phase holds.
-        lli.wait_for_status_datagram(2.0 * cycle_s)
+        t0 = lli.sync_to_robot(lli_context, timeout_s=args.wait)
+        if t0 is None:
+            _emit(out, "robot_not_available", waited_s=args.wait)
+            return 1
+        if args.lockstep is not None:
+            # The HOLD sync_to_robot answered with makes a lockstep robot run its next
+            # cycle: the first status of the loop is the one after t0.
+            t0 += cycle_s
         pacer = clock.Pacer(cycle_s, max_lag_s=MAX_LAG_CYCLES * cycle_s)
         start = pacer.start(clock.now() + ARRIVAL_MARGIN_S)
-        _emit(out, "start", monotonic_s=start)
-        events, code = [], 0
+        context.SetTime(t0)
+        simulator.Initialize()
+        _emit(out, "start", monotonic_s=start, t=t0)
+        events, code, slips = [], 0, 0
         available, unavailable_since = True, None
         n_cycles = int(round(duration / cycle_s))
         split = split_s(cycle_s)
         for k in range(n_cycles):
-            pacer.wait(k)
-            simulator.AdvanceTo(k * cycle_s + 2.0 * split)
+            if args.lockstep is None:
+                pacer.wait(k)
+            else:  # the robot's next status, or the timeout (a lost one)
+                lli.status_readable(1e-3 * args.lockstep)
+                pacer.begin(k)
+            simulator.AdvanceTo(t0 + k * cycle_s + 2.0 * split)
             pacer.done()
             status = status_port.Eval(lli_context)
+            if abs(status[ROBOT_STATUS["robot_time"]] - (t0 + k * cycle_s)) > 0.5 * cycle_s:
+                slips += 1  # the robot's time is not this cycle's (lockstep: a lost datagram)
             now_available = status[ROBOT_STATUS["available"]] > 0.5
             if now_available != available:
                 available = now_available
                 fields = robot_status_dict(status)
                 event = {
                     "event": "robot_available" if available else "robot_unavailable",
-                    "cycle": k, "t": k * cycle_s, "monotonic_s": clock.now(),
+                    "cycle": k, "t": t0 + k * cycle_s, "monotonic_s": clock.now(),
                     "age_cycles": int(fields["age_cycles"]), "flags": int(fields["flags"]),
                     "command_mode": Mode(int(fields["command_mode"])).name,
                     "command_sequence": int(fields["command_sequence"]),
@@ -276,7 +312,7 @@ def run(args, scenario, out=sys.stdout) -> int:
                 # A joint-limit fault does not clear by holding: the arm must be moved out of
                 # the limit by other means, so the session ends.
                 event = {"event": "robot_lost" if lost else "robot_fault", "cycle": k,
-                         "t": k * cycle_s, "flags": int(status[ROBOT_STATUS["flags"]]),
+                         "t": t0 + k * cycle_s, "flags": int(status[ROBOT_STATUS["flags"]]),
                          "unavailable_for_s": (0.0 if unavailable_since is None
                                                else k * cycle_s - unavailable_since)}
                 events.append(event)
@@ -293,9 +329,13 @@ def run(args, scenario, out=sys.stdout) -> int:
             deployment.receiver.GetOutputPort("tracker_status").Eval(
                 deployment.receiver.GetMyContextFromRoot(context)))
 
-        log = collect_log(deployment, context, scenario)
+        # collect_log reads the loggers and the station's base pose (for the scenario's
+        # standoff in world axes); the deployment has no station, only the same base pose.
+        log = collect_log(SimpleNamespace(loggers=deployment.loggers,
+                                          station=SimpleNamespace(X_WB=base_pose(scenario))),
+                          context, scenario)
         starts, _ = pacer.records()
-        cycle_times = cycle_s * np.arange(starts.size)
+        cycle_times = t0 + cycle_s * np.arange(starts.size)
         monotonic_of_t = np.interp(log["t"], cycle_times, starts) if starts.size else log["t"]
         truth = None
         if args.truth is not None:
@@ -305,7 +345,7 @@ def run(args, scenario, out=sys.stdout) -> int:
                 _emit(out, "truth_missing", path=str(args.truth))
         merge_truth(log, monotonic_of_t, truth)
         log["monotonic_s"] = monotonic_of_t
-        metrics = compute_metrics(log, scenario, float(wall), float(context.get_time()))
+        metrics = compute_metrics(log, scenario, float(wall), float(context.get_time() - t0))
 
         summary = {
             "cycle_s": cycle_s, "controller_period_s": scenario.controller.period_s,
@@ -319,6 +359,7 @@ def run(args, scenario, out=sys.stdout) -> int:
             "tracker": {"frames_accepted": int(tracker["frames_accepted"]),
                         "rejected": _counters(tracker)},
             "truth": truth is not None, "events": events, "exit_code": code,
+            "cycles_off_robot_time": slips,
         }
         directory = args.out if args.out is not None else Path("out") / f"deploy-{scenario.name}"
         directory.mkdir(parents=True, exist_ok=True)

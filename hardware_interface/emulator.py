@@ -33,6 +33,13 @@ Clocks: the robot time is the station's simulated time since the session start (
 accepted command), paced to ``CLOCK_MONOTONIC``. Tracker capture times are sent on the
 shared ``CLOCK_MONOTONIC`` (``PROTOCOL.md`` section 3).
 
+**Lockstep** (``--lockstep MS``, with ``deploy --lockstep``; for tests of the closed loop on
+a machine that cannot promise real time): the emulator does not pace to the wall clock;
+each cycle waits for the command answering the previous status (at most ``MS``, then the
+previous command holds, as when one is lost), and capture times are sent in robot time,
+which is deploy's clock in that mode. Every cycle, one-cycle latency and datagram is as in
+real time; only the wall clock is out of the loop.
+
 Everything the process does is reported as one JSON object per line on stdout (``event``:
 ``ready``, ``session_start``, ``power_on``, ``brakes``, ``stop``, ``freeze_start``,
 ``freeze_end``, ``summary``); ``--truth-out`` writes the station's truth log (the keys of
@@ -348,13 +355,17 @@ class Emulator:
         safety: the robot controller's :class:`SafetyConfig`.
         faults: the :class:`FaultConfig`.
         tracker_bind: local address tracker frames are sent from.
+        lockstep_s: None: real time. Else lockstep with ``deploy --lockstep`` (module
+            docstring): each cycle waits up to this long [s] for the answer to the previous
+            status instead of for the wall clock.
         allow_remote: allow non-loopback addresses.
         out: where the JSON-lines events go.
     """
 
     def __init__(self, scenario, robot_bind, tracker_to, session_id: int, cycle_s: float = 0.004,
                  safety: SafetyConfig = SafetyConfig(), faults: FaultConfig = FaultConfig(),
-                 tracker_bind=("127.0.0.1", 0), *, allow_remote: bool = False, out=sys.stdout):
+                 tracker_bind=("127.0.0.1", 0), *, lockstep_s: float | None = None,
+                 allow_remote: bool = False, out=sys.stdout):
         from pydrake.systems.analysis import Simulator
 
         from stereo_vs.robot import tx90
@@ -367,6 +378,9 @@ class Emulator:
         self.cycle_s = float(cycle_s)
         self.safety = RobotSafety(safety)
         self.faults = faults
+        if lockstep_s is not None and not lockstep_s > 0.0:
+            raise ValueError(f"lockstep_s must be positive or None, got {lockstep_s}")
+        self.lockstep_s = lockstep_s
         self.injectors = make_injectors(faults, scenario.seed)
         self.out = out
 
@@ -440,6 +454,15 @@ class Emulator:
                 newest = accepted
         return newest
 
+    def _receive_commands(self, now: float, frozen: bool) -> protocol.Command | None:
+        """Reads what is queued, through the command fault injector; the newest accepted."""
+        incoming = self.robot.receive_all()
+        if frozen:
+            incoming = []  # a hung peer reads nothing (the kernel drops them later)
+        for data, sender in incoming:
+            self.injectors["command"].push(data, sender, now)
+        return self._screen(self.injectors["command"].release(now))
+
     def wait_for_session(self, timeout_s: float) -> protocol.Command | None:
         """Blocks (select) until the first valid command; None after ``timeout_s``."""
         deadline = clock.now() + timeout_s
@@ -478,7 +501,8 @@ class Emulator:
         for vector in vectors.values():
             for k in range(len(measurement.CAMERAS)):
                 i = k * measurement.PER_CAMERA + measurement.CAPTURE_TIME
-                vector[i] = clock.monotonic_of_sim_time(vector[i], t, now)
+                if self.lockstep_s is None:  # else: robot time, the controller's clock
+                    vector[i] = clock.monotonic_of_sim_time(vector[i], t, now)
         self._tracker_sequence += 1
         frame = protocol.TrackerFrame(self.session_id, self._tracker_sequence,
                                       vectors["target"], vectors["end_effector"])
@@ -520,16 +544,17 @@ class Emulator:
             t = k * self.cycle_s
             if duration_s is not None and t > duration_s + 1e-9:
                 break
-            now = self.pacer.wait(k)
+            now = self.pacer.begin(k) if self.lockstep_s is not None else self.pacer.wait(k)
             if self.faults.frozen(t) != frozen:
                 frozen = not frozen
                 _emit(out, "freeze_start" if frozen else "freeze_end", t=t, monotonic_s=now)
-            incoming = self.robot.receive_all()
-            if frozen:
-                incoming = []  # a hung peer reads nothing (the kernel drops them later)
-            for data, sender in incoming:
-                self.injectors["command"].push(data, sender, now)
-            command = self._screen(self.injectors["command"].release(now))
+            command = self._receive_commands(now, frozen)
+            if self.lockstep_s is not None and k > 0 and not frozen:
+                # Lockstep: the answer to the previous status, or the timeout.
+                deadline = now + self.lockstep_s
+                while command is None and (remaining := deadline - clock.now()) > 0.0:
+                    select.select([self.robot.fileno()], [], [], remaining)
+                    command = self._receive_commands(clock.now(), frozen)
             if pending is not None:
                 command = pending if command is None else command
                 pending = None
@@ -543,10 +568,11 @@ class Emulator:
                 stop_cycles = 0
             self._lock(decision.locked)
             self._torque_port.FixValue(self.context, np.asarray(decision.torque))
+            # The frame first: when the status arrives, the frame of the cycle is there too.
+            self._send_tracker(t, now)
             if not frozen:
                 self._send_status(t, decision, now)
-            self._send_tracker(t, now)
-            for name, endpoint in (("status", self.robot), ("tracker", self.tracker)):
+            for name, endpoint in (("tracker", self.tracker), ("status", self.robot)):
                 for data, address in self.injectors[name].release(now):
                     endpoint.send(data, address)
             if t >= next_log - 1e-9:
@@ -614,6 +640,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--freeze-at", type=float, metavar="S")
     parser.add_argument("--freeze-for", type=float, default=0.0, metavar="S")
     parser.add_argument("--truth-out", type=Path, metavar="FILE")
+    parser.add_argument("--lockstep", type=float, metavar="MS",
+                        help="not real time: each cycle waits up to MS for the answer to the "
+                        "previous status (with deploy --lockstep)")
     parser.add_argument("--allow-remote", action="store_true",
                         help="allow binding / sending to non-loopback addresses")
 
@@ -635,6 +664,7 @@ def run(args, scenario, out=sys.stdout) -> int:
         scenario, (args.robot_host, args.robot_port), parse_udp_url(args.tracker),
         args.session, cycle_s, safety, faults, tracker_bind=(args.robot_host,
                                                              args.tracker_source_port),
+        lockstep_s=None if args.lockstep is None else 1e-3 * args.lockstep,
         allow_remote=args.allow_remote, out=out)
     try:
         for sig in (signal.SIGTERM, signal.SIGINT):

@@ -253,11 +253,39 @@ class LliRobot(EndpointOwner, LeafSystem):
         status[S["non_finite_torque_inputs"]] += non_finite
         status[S["saturated_torque_inputs"]] += saturated
 
-    def wait_for_status_datagram(self, timeout_s: float) -> bool:
-        """Blocks until a datagram is readable on the socket (not consuming it); False after
-        ``timeout_s``. ``deploy`` uses it to start its cycles just after the robot's."""
+    def status_readable(self, timeout_s: float) -> bool:
+        """Blocks until a datagram is readable on the socket (not consuming it), at most
+        ``timeout_s``; whether one is. For a lockstep loop (``deploy --lockstep``)."""
         ready, _, _ = select.select([self._endpoint.fileno()], [], [], max(0.0, timeout_s))
         return bool(ready)
+
+    def sync_to_robot(self, context, timeout_s: float = 1.0) -> float | None:
+        """Before simulating: one HOLD cycle on the arrival of a fresh status.
+
+        Drains what is queued (a HOLD cycle), blocks until the next status datagram arrives,
+        then runs a HOLD cycle on it, writing the result into ``context``. Returns that
+        status's ``robot_time`` [s] (the robot's cycle that has just begun), or None if no
+        valid status arrived within ``timeout_s``. ``deploy`` starts its cycles at that
+        instant and at that simulated time: its clock is then the robot's, in phase.
+        """
+        values = context.get_discrete_state().Clone()
+        deadline = time.monotonic() + float(timeout_s)
+        self._run_cycle(context, values, torque_allowed=False)
+        context.SetDiscreteState(values)
+        while True:
+            before = context.get_discrete_state(self._status).value()[
+                ROBOT_STATUS["status_sequence"]]
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0:
+                return None
+            ready, _, _ = select.select([self._endpoint.fileno()], [], [], remaining)
+            if not ready:
+                return None
+            self._run_cycle(context, values, torque_allowed=False)
+            context.SetDiscreteState(values)
+            status = values.get_vector(self._status)
+            if status.GetAtIndex(ROBOT_STATUS["status_sequence"]) > before:
+                return float(status.GetAtIndex(ROBOT_STATUS["robot_time"]))
 
     def wait_for_robot(self, context, timeout_s: float = 1.0) -> bool:
         """Before simulating: HOLD-only cycles at wall-clock pace until the robot answers.
