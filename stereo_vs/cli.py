@@ -8,7 +8,7 @@
     stereo-vs diagram SCENARIO [--set ...] --svg FILE
     stereo-vs emulate SCENARIO --robot-port PORT --tracker udp://HOST:PORT [options]
     stereo-vs deploy SCENARIO --robot udp://HOST:PORT --tracker udp://HOST:PORT [options]
-    stereo-vs track --left DEVICE --right DEVICE --to udp://HOST:PORT [--session N]
+    stereo-vs track --left DEVICE --right DEVICE --to udp://HOST:PORT [options]
 
 ``emulate`` (``hardware_interface.emulator``), ``deploy`` (``hardware_interface.deploy``) and
 ``track`` (``hardware_interface.stereo_tracker``) are the deployment of
@@ -88,14 +88,10 @@ def _parser() -> argparse.ArgumentParser:
     deploy.add_arguments(deploy_parser)
     deploy_parser.set_defaults(run=_deploy)
 
-    track = commands.add_parser("track", help="stream the stereo tracker from two cameras")
-    track.add_argument("--left", required=True, metavar="DEVICE",
-                       help="left camera: device index or video file")
-    track.add_argument("--right", required=True, metavar="DEVICE")
-    track.add_argument("--to", required=True, metavar="udp://HOST:PORT")
-    track.add_argument("--session", type=int, default=1, metavar="N")
-    track.add_argument("--max-frames", type=int, metavar="N")
-    track.set_defaults(run=_track)
+    # Listed here for --help; main() hands its arguments to the tracker's own parser.
+    commands.add_parser("track", add_help=False,
+                        help="stream the stereo tracker from two cameras "
+                        "(options: stereo-vs track --help)")
     return parser
 
 
@@ -228,21 +224,24 @@ def _deploy(args) -> int:
     return deploy.run(args, load_scenario(args.scenario, overrides))
 
 
-def _track(args) -> int:
+def _track(argv) -> int:
+    """``stereo-vs track ARGS``: ``hardware_interface.stereo_tracker.main(ARGS)``."""
     try:
         from hardware_interface import stereo_tracker
     except ImportError as error:
         print(f"stereo-vs: track is not available ({error})", file=sys.stderr)
         return 1
-    argv = ["--left", args.left, "--right", args.right, "--to", args.to,
-            "--session", str(args.session)]
-    if args.max_frames is not None:
-        argv += ["--max-frames", str(args.max_frames)]
-    return int(stereo_tracker.main(argv) or 0)
+    try:
+        return int(stereo_tracker.main(list(argv)) or 0)
+    except SystemExit as e:  # its argparse's usage errors and --help
+        return int(e.code or 0)
 
 
 def main(argv=None) -> int:
     """Entry point of the ``stereo-vs`` console script; returns the exit code."""
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv[:1] == ["track"]:
+        return _track(argv[1:])
     parser = _parser()
     try:
         args = parser.parse_args(argv)

@@ -280,6 +280,14 @@ def test_the_receiver_converts_capture_times_from_the_shared_clock():
         assert age_low <= status["capture_age_s"] <= age_high
 
 
+def test_the_cli_hands_track_to_the_stereo_tracker(capsys):
+    from stereo_vs.cli import main
+
+    assert main(["track", "--help"]) == 0
+    assert "stereo-vs track" in capsys.readouterr().out
+    assert main(["track", "--left", "0"]) == 2  # the tracker's own usage error
+
+
 # --- deploy + emulate, two processes -----------------------------------------------------
 
 
