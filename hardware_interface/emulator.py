@@ -339,8 +339,13 @@ def _emit(stream, event: str, **fields) -> None:
     stream.flush()
 
 
-TRUTH_KEYS = ("q", "v", "tau_measured", "p_W_target", "p_W_end_effector", "X_WCl",
-              "R_ClB_true")
+#: Truth log key -> station output port (the keys of ``stereo_vs.simulation.STATION_LOGS``).
+TRUTH_PORTS = {
+    "q": "tx90.position_measured", "v": "tx90.velocity_measured",
+    "tau_measured": "tx90.torque_measured", "p_W_target": "truth.p_W_target",
+    "p_W_end_effector": "truth.p_W_end_effector", "X_WCl": "truth.X_WCl",
+    "R_ClB_true": "truth.R_ClB",
+}
 
 
 class Emulator:
@@ -394,9 +399,7 @@ class Emulator:
         self._torque_port = diagram.GetInputPort("tx90.torque_commanded")
         self._torque_port.FixValue(self.context, np.zeros(protocol.JOINTS))
         self._ports = {name: diagram.GetOutputPort(name) for name in (
-            "tx90.position_measured", "tx90.velocity_measured", "tx90.torque_measured",
-            "truth.p_W_target", "truth.p_W_end_effector", "truth.X_WCl", "truth.R_ClB",
-            *(measurement.port_name(m) for m in measurement.MARKERS))}
+            *TRUTH_PORTS.values(), *(measurement.port_name(m) for m in measurement.MARKERS))}
         self._locked = False
         self._lock(True)  # powered off: brakes engaged
         self.simulator.Initialize()
@@ -417,7 +420,7 @@ class Emulator:
             {m: self._value(measurement.port_name(m)) for m in measurement.MARKERS})
         self._stop_requested = False
         self.truth: dict[str, list] = {key: [] for key in ("t", "monotonic_s", "flags",
-                                                           *TRUTH_KEYS)}
+                                                           *TRUTH_PORTS)}
 
     # -- plumbing
     def _lock(self, locked: bool) -> None:
@@ -509,16 +512,10 @@ class Emulator:
         self.injectors["tracker"].push(protocol.encode_tracker(frame), self.tracker.peer, now)
 
     def _log_truth(self, t: float, now: float, flags: StatusFlag) -> None:
-        values = {
-            "q": "tx90.position_measured", "v": "tx90.velocity_measured",
-            "tau_measured": "tx90.torque_measured", "p_W_target": "truth.p_W_target",
-            "p_W_end_effector": "truth.p_W_end_effector", "X_WCl": "truth.X_WCl",
-            "R_ClB_true": "truth.R_ClB",
-        }
         self.truth["t"].append(t)
         self.truth["monotonic_s"].append(now)
         self.truth["flags"].append(int(flags))
-        for key, port in values.items():
+        for key, port in TRUTH_PORTS.items():
             self.truth[key].append(np.array(self._value(port), float))
 
     def run(self, duration_s: float | None = None, wait_s: float = 60.0) -> int:
