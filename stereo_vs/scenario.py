@@ -190,20 +190,30 @@ class ForceConfig:
 
 @dataclasses.dataclass
 class ConstraintsConfig:
-    """Section IV environment constraints, evaluated on the controller's own model."""
+    """Section IV environment constraints, evaluated on the controller's own model.
+
+    Defaults of the elbow, self-collision, obstacle and table forces (tuned on the hri_*
+    constraint scenarios, ``benchmarks/hri_constraints.py``): ``TorqueOutput`` clips the
+    servo to the torque limit before adding the constraint torques, so a force holds against
+    a saturated servo only where its joint torque exceeds twice the limit. Hence the bounds:
+    300 N m on the elbow (J3 limit 76 N m) and 1500 N for the distance forces (about 0.9 m
+    lever on J2, limit 325 N m). The previous defaults (elbow 150 N m, table 400 N, obstacles
+    300 N) let the arm through q3 = 0, onto the table and into a ball in those scenarios.
+    """
 
     enabled: bool = False
     elbow: ForceConfig = field(default_factory=lambda: ForceConfig(
-        influence=20.0, gain=60.0, alpha=8.0, damping=30.0, max_force=150.0))
+        influence=30.0, gain=30.0, alpha=8.0, damping=100.0, max_force=300.0))
     shoulder: ForceConfig = field(default_factory=lambda: ForceConfig(
         influence=0.12, gain=100.0, alpha=15.0, damping=40.0, max_force=200.0))
     manipulability: ForceConfig = field(default_factory=lambda: ForceConfig(
         enabled=False, influence=0.05, gain=50.0, alpha=10.0, damping=20.0, max_force=100.0))
-    self_collision: ForceConfig = field(default_factory=ForceConfig)
+    self_collision: ForceConfig = field(default_factory=lambda: ForceConfig(
+        influence=0.1, gain=200.0, alpha=30.0, damping=300.0, max_force=1500.0))
     obstacles: ForceConfig = field(default_factory=lambda: ForceConfig(
-        influence=0.15, gain=150.0, alpha=15.0, damping=40.0, max_force=300.0))
+        influence=0.15, gain=200.0, alpha=20.0, damping=300.0, max_force=1500.0))
     table: ForceConfig = field(default_factory=lambda: ForceConfig(
-        influence=0.12, gain=200.0, alpha=15.0, damping=60.0, max_force=400.0))
+        influence=0.1, gain=200.0, alpha=30.0, damping=300.0, max_force=1500.0))
     joint_limits: ForceConfig = field(default_factory=lambda: ForceConfig(
         influence=10.0, gain=40.0, alpha=8.0, damping=20.0, max_force=100.0))
 
