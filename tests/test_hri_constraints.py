@@ -12,8 +12,9 @@ from __future__ import annotations
 import functools
 
 import numpy as np
+import pytest
 
-from stereo_vs.metrics import compute_metrics
+from stereo_vs.metrics import CLEARANCE_KEYS, compute_metrics
 from stereo_vs.scenario import load_scenario
 from stereo_vs.simulation import run_scenario
 from stereo_vs.systems.constraint_forces import STATUS
@@ -55,6 +56,14 @@ def _contact_time_s(log, column: int) -> float:
                  * LOG_PERIOD_S)
 
 
+def _assert_no_contact(log, metrics):
+    """Every true clearance (obstacle, self, table) stays positive over the whole run."""
+    for column, key in enumerate(CLEARANCE_KEYS[:3]):
+        if metrics[key] is not None:  # None: nothing to measure (no obstacle)
+            assert metrics[key] > 0.0, key
+            assert _contact_time_s(log, column) == 0.0, key
+
+
 # ---- hri_singularity (Fig. 6c) ---------------------------------------------------------
 def test_singularity_elbow_barrier_holds_the_arm_short_of_q3_zero_without_oscillation():
     scenario, log, m = _run("hri_singularity")
@@ -67,7 +76,7 @@ def test_singularity_elbow_barrier_holds_the_arm_short_of_q3_zero_without_oscill
     speed_rms = np.degrees(np.sqrt(np.mean(np.asarray(log["v"])[still, :3] ** 2, axis=0)))
     assert np.all(speed_rms < STILL_JOINT_SPEED_RMS_DEG_S), speed_rms
     assert np.ptp(np.degrees(np.asarray(log["q"])[still, 2])) < STILL_Q3_PEAK_TO_PEAK_DEG
-    assert m["min_table_clearance_m"] > 0.0 and m["min_self_distance_m"] > 0.0
+    _assert_no_contact(log, m)
 
 
 def test_singularity_twin_without_the_elbow_barrier_straightens_the_arm():
@@ -77,41 +86,21 @@ def test_singularity_twin_without_the_elbow_barrier_straightens_the_arm():
     assert m["min_elbow_margin_deg"] < TWIN_ELBOW_MARGIN_MAX_DEG
 
 
-# ---- hri_table (Fig. 6d) ---------------------------------------------------------------
+# ---- hri_table (Fig. 6d), hri_self_collision (Fig. 5a, 6e) ------------------------------
 def test_table_force_keeps_every_link_above_the_table():
     scenario, log, m = _run("hri_table")
     _assert_sound(log, m)
     # The premise: the target goes at least 0.1 m below the table top.
     assert np.min(np.asarray(log["p_W_target"])[:, 2]) < scenario.table.top_z - 0.1
     assert m["min_table_clearance_m"] > CLEARANCE_MIN_M
-    assert m["min_self_distance_m"] > 0.0
-    assert _contact_time_s(log, 2) == 0.0
+    _assert_no_contact(log, m)
 
 
-def test_table_twin_without_the_table_force_lands_on_the_table():
-    _, log, m = _run("hri_table", "controller.constraints.table.enabled=false")
-    assert not m["nan_detected"]
-    # The simulated table has collision geometry: the arm is stopped by contact, with a
-    # small penetration (point contact), held for a while rather than grazed once.
-    assert m["min_table_clearance_m"] < 0.0
-    assert _contact_time_s(log, 2) >= 0.2
-
-
-# ---- hri_self_collision (Fig. 5a, 6e) --------------------------------------------------
 def test_self_collision_force_keeps_the_links_apart():
     _, log, m = _run("hri_self_collision")
     _assert_sound(log, m)
     assert m["min_self_distance_m"] > CLEARANCE_MIN_M
-    assert m["min_table_clearance_m"] > 0.0
-    assert _contact_time_s(log, 1) == 0.0
-
-
-def test_self_collision_twin_without_the_force_folds_the_arm_into_itself():
-    _, log, m = _run("hri_self_collision", "controller.constraints.self_collision.enabled=false")
-    assert not m["nan_detected"]
-    # The marker presses into the base column (contact between the simulated links).
-    assert m["min_self_distance_m"] < 0.0
-    assert _contact_time_s(log, 1) >= 0.2
+    _assert_no_contact(log, m)
 
 
 # ---- hri_obstacle (Fig. 5b, 6f) --------------------------------------------------------
@@ -119,17 +108,25 @@ def test_obstacle_force_keeps_the_arm_off_the_ball_and_tracking_resumes_behind_i
     _, log, m = _run("hri_obstacle")
     _assert_sound(log, m)
     assert m["min_obstacle_distance_m"] > OBSTACLE_CLEARANCE_MIN_M
-    assert _contact_time_s(log, 0) == 0.0
+    _assert_no_contact(log, m)
     # Held off the ball while the cube was inside it (the force did act) ...
     assert m["max_task_error_mm"] > OBSTACLE_BLOCKED_ERROR_MIN_MM
     # ... and tracking again once the cube is clear of it.
     assert m["final_task_error_mm"] < OBSTACLE_FINAL_ERROR_MAX_MM
-    assert m["min_table_clearance_m"] > 0.0 and m["min_self_distance_m"] > 0.0
 
 
-def test_obstacle_twin_without_the_force_hits_the_ball():
-    _, log, m = _run("hri_obstacle", "controller.constraints.obstacles.enabled=false",
-                     "duration_s=1.2")
+# ---- the distance twins ------------------------------------------------------------------
+@pytest.mark.parametrize(("name", "force", "column", "overrides", "min_contact_s"), [
+    ("hri_table", "table", 2, (), 0.2),
+    ("hri_self_collision", "self_collision", 1, (), 0.2),
+    ("hri_obstacle", "obstacles", 0, ("duration_s=1.2",), 0.1),
+])
+def test_twin_without_its_distance_force_makes_contact(name, force, column, overrides,
+                                                       min_contact_s):
+    _, log, m = _run(name, f"controller.constraints.{force}.enabled=false", *overrides)
     assert not m["nan_detected"]
-    assert m["min_obstacle_distance_m"] < 0.0
-    assert _contact_time_s(log, 0) >= 0.1
+    # The simulated plant has collision geometry on the arm, the table and the obstacles: the
+    # arm is stopped by contact with a small penetration (point contact), held for a while
+    # rather than grazed once.
+    assert m[CLEARANCE_KEYS[column]] < 0.0
+    assert _contact_time_s(log, column) >= min_contact_s
