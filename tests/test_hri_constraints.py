@@ -29,7 +29,6 @@ CLEARANCE_MIN_M = 0.01  # table and self: the closest link stays at least this f
 OBSTACLE_CLEARANCE_MIN_M = 0.005
 OBSTACLE_FINAL_ERROR_MAX_MM = 30.0  # hri_obstacle: tracking again behind the ball
 OBSTACLE_BLOCKED_ERROR_MIN_MM = 50.0  # ... after being held off it while the cube was inside
-LOG_PERIOD_S = 0.01
 
 
 @functools.cache
@@ -52,8 +51,9 @@ def _assert_sound(log, metrics):
 
 def _contact_time_s(log, column: int) -> float:
     """Logged time [s] with a negative true clearance (penetration) in ``clearance[:, column]``."""
+    log_period_s = float(np.median(np.diff(log["t"])))
     return float(np.count_nonzero(np.asarray(log["clearance"], float)[:, column] < 0.0)
-                 * LOG_PERIOD_S)
+                 * log_period_s)
 
 
 def _assert_no_contact(log, metrics):
