@@ -229,7 +229,8 @@ def make_controller(scenario: Scenario) -> Controller:
         "supervisor",
         Supervisor(c.supervisor.target_lost_after_s, c.supervisor.marker_lost_after_s,
                    period_s=h, hold_on_rig_moved=c.supervisor.hold_on_rig_moved,
-                   rig_moved_max_hold_s=c.supervisor.rig_moved_max_hold_s or np.inf),
+                   rig_moved_max_hold_s=c.supervisor.rig_moved_max_hold_s or np.inf,
+                   target_settle_s=c.supervisor.target_settle_s),
     )
 
     # Sliding-mode nominal reference (eqs. 19-25).

@@ -298,6 +298,9 @@ class EstimationConfig:
 class SupervisorConfig:
     target_lost_after_s: float = 0.15
     marker_lost_after_s: float = 0.3
+    # After a loss the target must be measured again for this long before tracking resumes
+    # [s] (its estimator restarts at zero velocity; 0: resume on the first frame).
+    target_settle_s: float = 0.0
     # True: hold while a moved rig's orientation is re-estimated (Fig. 6 h); False: keep
     # servoing with the last estimate (the paper's III-F simulation).
     hold_on_rig_moved: bool = True
@@ -418,6 +421,8 @@ def validate(s: Scenario) -> Scenario:
         _require(all(v >= 0 for v in values), f"controller.gains.{name} must be >= 0")
     _require(g.Gamma >= 0 and g.kappa > 0 and g.mu > 0, "gains Gamma >= 0, kappa > 0, mu > 0")
     _require(g.resume_blend_s >= 0, "controller.gains.resume_blend_s must be >= 0")
+    _require(c.supervisor.target_settle_s >= 0,
+             "controller.supervisor.target_settle_s must be >= 0")
     _require(c.supervisor.rig_moved_max_hold_s >= 0,
              "controller.supervisor.rig_moved_max_hold_s must be >= 0")
     _require(s.evaluation.window_s > 0, "evaluation.window_s must be positive")

@@ -89,6 +89,22 @@ def rig_moved_update(orientation_status, restart_reference, latch_time, now, min
     return latch_time >= 0.0, restart_reference, latch_time
 
 
+def settled_update(lost: bool, found_since: float, now: float, settle_s: float
+                   ) -> tuple[bool, float]:
+    """One step of the re-acquisition debounce; returns (settled, found_since).
+
+    ``found_since`` is when the estimate stopped being lost (``inf`` while it is lost).
+    Settled = found for at least ``settle_s`` [s]: an estimator re-initialised on a moving
+    target needs a few frames before its velocity is usable, and resuming on its first
+    frames steps the torque at each correction.
+    """
+    if lost:
+        return False, math.inf
+    if math.isinf(found_since):
+        found_since = now
+    return now - found_since >= settle_s, found_since
+
+
 def fault_update(torque_status, nonfinite_reference, fault_until, now, fault_hold_s):
     """One step of the fault latch; returns (fault, nonfinite_reference, fault_until).
 

@@ -14,7 +14,8 @@ _RESTART_REFERENCE = 1  # orientation restart count acknowledged so far
 _RIG_LATCH_TIME = 2  # time the rig-moved latch was set (negative: not latched) [s]
 _NONFINITE_REFERENCE = 3  # non-finite torque count seen so far
 _FAULT_UNTIL = 4  # the fault is held until this time [s]
-_MEMORY_SIZE = 5
+_TARGET_FOUND_SINCE = 5  # when the target estimate stopped being lost (inf: lost) [s]
+_MEMORY_SIZE = 6
 
 
 class Supervisor(LeafSystem):
@@ -48,7 +49,8 @@ class Supervisor(LeafSystem):
          (at least ``rig_moved_min_hold_s`` after the restart), if ``hold_on_rig_moved``;
          before the first fit the prior R_ClB is used and the arm servoes;
       4. HOLD_TARGET_LOST when the target estimate is not valid or older than
-         ``target_lost_after_s``;
+         ``target_lost_after_s``, and until it has been found again for
+         ``target_settle_s`` (``modes.settled_update``);
       5. TRACKING otherwise.
     Non-finite status entries count as "not valid". An estimator whose own ``valid`` flag drops
     after a staleness time shorter than the ``*_lost_after_s`` here makes that shorter time the
@@ -56,7 +58,7 @@ class Supervisor(LeafSystem):
 
     State: the mode (starts as ``initial_mode``: nothing has been measured yet) and a memory
     vector [time entered, acknowledged restart count, rig latch time, acknowledged non-finite
-    count, fault-until time].
+    count, fault-until time, target found-since time].
 
     Args:
         target_lost_after_s, marker_lost_after_s: allowed measurement ages [s].
@@ -66,6 +68,8 @@ class Supervisor(LeafSystem):
         estimate_status_size: size of the two estimate-status ports (>= 2; default 8, the
             layout of ``VisualStateEstimator``'s ``estimate_status``).
         initial_mode: the mode before the first update.
+        target_settle_s: how long the target must be found again before the hold ends [s]
+            (0: at once).
         rig_moved_max_hold_s: longest HOLD_RIG_MOVED [s] (``modes.rig_moved_update``);
             afterwards the arm servoes with the last estimate until the refit is valid.
         hold_on_rig_moved: False keeps servoing through a rig move with the last orientation
@@ -76,7 +80,7 @@ class Supervisor(LeafSystem):
     def __init__(self, target_lost_after_s, marker_lost_after_s, period_s=1e-3,
                  rig_moved_min_hold_s=0.03, fault_hold_s=0.1, estimate_status_size=8,
                  initial_mode=Mode.HOLD_TARGET_LOST, hold_on_rig_moved=True,
-                 rig_moved_max_hold_s=np.inf):
+                 rig_moved_max_hold_s=np.inf, target_settle_s=0.0):
         super().__init__()
         if estimate_status_size < 2:
             raise ValueError("estimate_status_size must be at least 2")
@@ -87,6 +91,7 @@ class Supervisor(LeafSystem):
         self._fault_hold_s = float(fault_hold_s)
         self._hold_on_rig_moved = bool(hold_on_rig_moved)
         self._rig_moved_max_hold_s = float(rig_moved_max_hold_s)
+        self._target_settle_s = float(target_settle_s)
         self._target = self.DeclareVectorInputPort("target_estimate_status", estimate_status_size)
         self._marker = self.DeclareVectorInputPort(
             "end_effector_estimate_status", estimate_status_size
@@ -97,6 +102,7 @@ class Supervisor(LeafSystem):
         memory = np.zeros(_MEMORY_SIZE)
         memory[_RIG_LATCH_TIME] = -1.0
         memory[_FAULT_UNTIL] = -np.inf
+        memory[_TARGET_FOUND_SINCE] = np.inf
         self._memory_index = self.DeclareDiscreteState(BasicVector(memory))
         self.DeclarePeriodicDiscreteUpdateEvent(self._period_s, 0.0, self._update)
         self.DeclareStateOutputPort("mode", self._mode_index)
@@ -118,11 +124,15 @@ class Supervisor(LeafSystem):
             self._orientation.Eval(context), memory[_RESTART_REFERENCE],
             memory[_RIG_LATCH_TIME], now, self._rig_moved_min_hold_s, self._rig_moved_max_hold_s,
         )
+        target_settled, memory[_TARGET_FOUND_SINCE] = modes.settled_update(
+            modes.estimate_lost(self._target.Eval(context), self._target_lost_after_s),
+            memory[_TARGET_FOUND_SINCE], now, self._target_settle_s,
+        )
         mode = modes.select_mode(
             fault=fault,
             marker_lost=modes.estimate_lost(self._marker.Eval(context), self._marker_lost_after_s),
             rig_moved=rig_moved and self._hold_on_rig_moved,
-            target_lost=modes.estimate_lost(self._target.Eval(context), self._target_lost_after_s),
+            target_lost=not target_settled,
         )
         if float(mode) != old_mode:
             memory[_TIME_ENTERED] = now

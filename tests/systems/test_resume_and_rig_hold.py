@@ -115,3 +115,17 @@ def test_hold_stiffness_pulls_back_to_the_posture_the_hold_began_in(theta):
     _update(dut, context)  # still the same hold: q_hold stays q0, not q1
     np.testing.assert_allclose(dut.GetOutputPort("tau_servo").Eval(context), expected,
                                rtol=1e-12)
+
+
+def test_reacquired_target_must_stay_found_for_the_settle_time():
+    settled, since = modes.settled_update(True, 1.0, 2.0, 0.15)
+    assert not settled and since == np.inf  # lost: forget when it was found
+    settled, since = modes.settled_update(False, since, 2.0, 0.15)
+    assert not settled and since == 2.0
+    settled, since = modes.settled_update(False, since, 2.14, 0.15)
+    assert not settled
+    settled, since = modes.settled_update(False, since, 2.16, 0.15)
+    assert settled and since == 2.0
+    settled, since = modes.settled_update(True, since, 2.2, 0.15)  # lost again: start over
+    assert not settled and modes.settled_update(False, since, 2.3, 0.15) == (False, 2.3)
+    assert modes.settled_update(False, np.inf, 5.0, 0.0) == (True, 5.0)  # 0: at once
