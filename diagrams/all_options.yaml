@@ -69,6 +69,9 @@ controller:
     adapt: false
     desired_acceleration_feedforward: false
     Gamma: 0.01
+    smooth_restart: true
+    resume_blend_s: 0.2
+    hold_stiffness: [100.0, 100.0, 50.0]
   estimation:
     ekf_q_jerk: 20.0
     ekf_pixel_std_px: 0.7
@@ -81,6 +84,8 @@ controller:
     target_lost_after_s: 0.1
     marker_lost_after_s: 0.2
     hold_on_rig_moved: false
+    target_settle_s: 0.05
+    rig_moved_max_hold_s: 1.0
 evaluation:
   window_s: 0.5
   perturbation_times_s: [1.5]
