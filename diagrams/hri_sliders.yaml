@@ -34,20 +34,27 @@ cameras:
 controller:
   q_wrist_deg: [0.0, 33.8, 0.0]
   desired_offset_B: [-0.1, 0.0, 0.06]
+  # Gentler than tx90_circle's (tuned for 5 MP cameras): with 640x480 pixels its gains kept
+  # the torque saturated 36 % of the time and changed it by up to 650 N m per tick at camera
+  # frames; these hold 10 mm RMS on the random path without saturating (p99 change 76 N m).
   gains:
-    Kp: [30.0, 30.0, 30.0]
+    Kp: [12.0, 12.0, 12.0]
     K1: [4.0, 4.0, 4.0]
-    K2: [10.0, 10.0, 10.0]
+    K2: [2.0, 2.0, 2.0]
+    Kd: [200.0, 200.0, 60.0]
+    desired_acceleration_feedforward: false
     smooth_restart: true
-    resume_blend_s: 0.3
+    resume_blend_s: 0.5
     hold_stiffness: [400.0, 400.0, 300.0]
   estimation:
+    ekf_q_jerk: 5.0
     ekf_gate_probability: 0.99
     orientation_min_spread_m: 0.015
   virtual_camera:
     workspace_min_V: [-0.6, -0.6, 0.9]
     workspace_max_V: [0.6, 0.6, 2.8]
   supervisor:
+    target_settle_s: 0.15
     hold_on_rig_moved: true
     rig_moved_max_hold_s: 0.5
   constraints:
