@@ -21,6 +21,7 @@ from pydrake.systems.analysis import Simulator
 
 from stereo_vs.scenario import Scenario, ScenarioError
 from stereo_vs.simulation import RunResult, build_simulation, collect_log
+from stereo_vs.trajectories import smoothstep
 
 #: Slider labels in Meshcat: the cube's offset from ``target.static_position`` and the rig's
 #: offset from its scheduled pose, world axes [m].
@@ -40,11 +41,9 @@ def scripted_offsets(t: float) -> tuple[np.ndarray, np.ndarray]:
     (starting at rest, offset 0 at t = 0); the rig is pushed 0.04 m along world x over the
     second second.
     """
-    s = min(max(t, 0.0), 1.0)
-    ramp = s * s * (3.0 - 2.0 * s)  # smoothstep: the circle's radius grows in over 1 s
+    ramp = float(smoothstep(t))  # the circle's radius grows in over the first second
     target = 0.08 * ramp * np.array([np.sin(0.5 * t), 1.0 - np.cos(0.5 * t), 0.0])
-    u = min(max(t - 1.0, 0.0), 1.0)
-    rig = 0.04 * (u * u * (3.0 - 2.0 * u)) * np.array([1.0, 0.0, 0.0])
+    rig = 0.04 * float(smoothstep(t - 1.0)) * np.array([1.0, 0.0, 0.0])
     return target, rig
 
 

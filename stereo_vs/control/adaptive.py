@@ -15,6 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 from stereo_vs.control.sliding_mode import apply_gain
+from stereo_vs.trajectories import smoothstep
 
 
 def control_torque(Y_r, theta_hat, S_q, Kd) -> np.ndarray:
@@ -54,8 +55,7 @@ def resume_blend_weight(time_since_resume_s, blend_s) -> float:
     """
     if blend_s <= 0.0:
         return 1.0
-    x = min(max(time_since_resume_s / blend_s, 0.0), 1.0)
-    return x * x * (3.0 - 2.0 * x)
+    return float(smoothstep(time_since_resume_s / blend_s))
 
 
 def blended_torque(tau_hold, tau_track, weight) -> np.ndarray:
