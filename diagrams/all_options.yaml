@@ -32,6 +32,7 @@ target:
   occlusions: [[1.2, 1.4]]
 cameras:
   kind: pinhole
+  end_effector_occlusions: [[1.2, 1.3]]
   period_s: 0.033
   latency_s: 0.01
   pixel_noise_std_px: 0.5

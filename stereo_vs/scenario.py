@@ -92,6 +92,9 @@ class CamerasConfig:
     baseline_m: float = 0.3
     vergence_deg: float = 0.0  # each camera toed in by this angle (about its y axis)
     rig_poses: list[RigPoseConfig] = field(default_factory=lambda: [RigPoseConfig()])
+    # Times [s] at which the end-effector marker is hidden from both cameras: pairs [start,
+    # end] (a hand over the marker; pinhole cameras only).
+    end_effector_occlusions: list[list[float]] = field(default_factory=list)
     rendered: RenderedCamerasConfig = field(default_factory=RenderedCamerasConfig)
 
 
@@ -406,6 +409,11 @@ def validate(s: Scenario) -> Scenario:
                  f"controller.constraints.{name}: influence > 0, other values >= 0")
     for k, occ in enumerate(s.target.occlusions):
         _require(len(occ) == 2 and occ[0] < occ[1], f"target.occlusions[{k}] must be [start, end]")
+    for k, occ in enumerate(s.cameras.end_effector_occlusions):
+        _require(len(occ) == 2 and occ[0] < occ[1],
+                 f"cameras.end_effector_occlusions[{k}] must be [start, end]")
+    _require(s.cameras.kind == "pinhole" or not s.cameras.end_effector_occlusions,
+             "cameras.end_effector_occlusions needs cameras.kind: pinhole")
     c = s.controller
     _require(c.period_s > 0, "controller.period_s must be positive")
     _require_len(c.q_wrist_deg, 3, "controller.q_wrist_deg")

@@ -50,6 +50,7 @@ from stereo_vs.robot.controller_scene import add_obstacles
 from stereo_vs.scenario import IntrinsicsConfig, Scenario
 from stereo_vs.systems.actuator import Tx90Actuator
 from stereo_vs.systems.clearance_monitor import ClearanceMonitor
+from stereo_vs.systems.marker_occlusion import MarkerOcclusion
 from stereo_vs.systems.rendered_cameras import add_rendered_cameras
 from stereo_vs.systems.stereo_cameras import PinholeStereoCameras
 from stereo_vs.systems.world_motion import RigMotion, TargetMotion
@@ -230,7 +231,13 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
         )
         builder.Connect(target_motion.GetOutputPort("p_W_target_visible"),
                         cameras.GetInputPort("p_W_target"))
-        builder.Connect(marker.get_output_port(), cameras.GetInputPort("p_W_end_effector"))
+        marker_seen = marker.get_output_port()
+        if c.end_effector_occlusions:  # a hand over the marker: NaN, i.e. invalid pixels
+            hand = builder.AddNamedSystem("marker_occlusion",
+                                          MarkerOcclusion(c.end_effector_occlusions))
+            builder.Connect(marker_seen, hand.get_input_port())
+            marker_seen = hand.get_output_port()
+        builder.Connect(marker_seen, cameras.GetInputPort("p_W_end_effector"))
         builder.Connect(rig_motion.GetOutputPort("X_WCl"), cameras.GetInputPort("X_WCl"))
     else:
         cameras = add_rendered_cameras(builder, scene_graph, rig_motion.frame_id(), rig, c)

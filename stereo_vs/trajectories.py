@@ -98,6 +98,11 @@ def random_path(t, center, amplitude, freq, phase):
     return np.asarray(center, float) + np.asarray(amplitude, float) * terms.mean(axis=1)
 
 
+def hidden(t, intervals) -> bool:
+    """True when ``start <= t < end`` for one of the ``[start, end]`` intervals [s]."""
+    return any(start <= t < end for start, end in intervals)
+
+
 def look_at_rotation(position, look_at, roll_deg=0.0):
     """R_WC of a camera at ``position`` looking at ``look_at`` (z forward, x right, y down).
 

@@ -133,3 +133,29 @@ def test_without_the_hold_limit_a_moved_rig_holds_forever():
     rig = next(r for r in m["resumes"] if r["cause"] == "rig_moved")
     assert rig["resumed"] is False
     assert log["mode"][-1] == float(Mode.HOLD_RIG_MOVED)
+
+
+# ---- end-effector marker lost (issue 4 item 2) ---------------------------------------------
+MARKER_HIDDEN = (1.0, 1.6)
+
+
+def test_marker_lost_predicts_from_the_encoders_then_holds_and_resumes():
+    log, m = run("hri_target_lost", "target.occlusions=[]", "duration_s=2.0",
+                 f"cameras.end_effector_occlusions=[[{MARKER_HIDDEN[0]}, {MARKER_HIDDEN[1]}]]")
+    _assert_safe(m)
+    t, mode = log["t"], log["mode"]
+    start, end = MARKER_HIDDEN
+    # The EKF keeps predicting the marker from the joint encoders: still servoing, and the
+    # task error stays bounded (measured 28 mm at most, it was 25 mm when the marker hid).
+    predicting = (t >= start) & (t < start + 0.15)
+    assert np.all(mode[predicting] == float(Mode.TRACKING))
+    e = np.linalg.norm(task_error_vectors_mm(log), axis=1)
+    assert e[predicting].max() < 40.0
+    # Then a bounded time later (the EKF's 0.2 s staleness, below marker_lost_after_s) it holds.
+    held = np.flatnonzero((t >= start) & (mode == float(Mode.HOLD_MARKER_LOST)))
+    assert held.size and 0.15 <= t[held[0]] - start <= 0.35  # measured 0.19 s
+    holding = (t >= start + 0.25) & (t < end)
+    assert np.all(mode[holding] == float(Mode.HOLD_MARKER_LOST))
+    assert np.abs(log["v"][(t >= start + 0.5) & (t < end), :3]).max() < 0.04
+    back = np.flatnonzero((t >= end) & (mode == float(Mode.TRACKING)))
+    assert back.size and t[back[0]] - end < 0.1  # measured 0.022 s

@@ -132,7 +132,7 @@ class TargetMotion(LeafSystem):
         return trajectories.random_path(tau, rp.center, rp.amplitude, self._freq, self._phase)
 
     def occluded(self, t: float) -> bool:
-        return any(start <= t < end for start, end in self._occlusions)
+        return trajectories.hidden(t, self._occlusions)
 
     def _calc_position_cache(self, context, value):
         p = self.position(context.get_time())
