@@ -156,6 +156,27 @@ def perturbation_segments(t, perturbation_times_s) -> list[tuple[float, float, n
     return out
 
 
+def moving_rms(t, values, window_s: float) -> np.ndarray:
+    """RMS of ``values`` over the trailing ``window_s`` at each sample (non-finite -> inf).
+
+    A sample's window holds the samples in ``(t_i - window_s, t_i]``; ``window_s <= 0`` returns
+    the absolute values unchanged.
+    """
+    t = np.asarray(t, float)
+    v = np.asarray(values, float)
+    if window_s <= 0.0 or v.size == 0:
+        return np.abs(v)
+    finite = np.isfinite(v)
+    squares = np.concatenate([[0.0], np.cumsum(np.where(finite, v * v, 0.0))])
+    bad = np.concatenate([[0], np.cumsum(~finite)])
+    first = np.searchsorted(t, t - window_s, side="right")
+    last = np.arange(v.size) + 1
+    count = last - first
+    out = np.sqrt((squares[last] - squares[first]) / np.maximum(count, 1))
+    out[(bad[last] - bad[first]) > 0] = np.inf
+    return out
+
+
 def recovery_time(t, error, start: float, end: float, threshold: float) -> tuple[float, bool]:
     """Time from ``start`` until ``error`` stays ``<= threshold`` up to the segment's end.
 
@@ -313,7 +334,10 @@ def compute_metrics(log: dict, scenario, wall_time_s: float, sim_time_s: float |
         if steady is None:
             recovery, recovered = None, None
         else:
-            recovery, recovered = recovery_time(t[mask], e[mask], start, end, 2.0 * steady)
+            # The task error is noisy at the sample level; "stays within twice the steady
+            # level" is judged on its moving RMS (docs/metrics.md).
+            smoothed = moving_rms(t[mask], e[mask], evaluation.recovery_smoothing_s)
+            recovery, recovered = recovery_time(t[mask], smoothed, start, end, 2.0 * steady)
         perturbations.append({"time_s": start, "peak_task_error_mm": peak,
                               "recovery_time_s": recovery, "recovered": recovered})
     peaks = [p["peak_task_error_mm"] for p in perturbations if p["peak_task_error_mm"] is not None]

@@ -334,6 +334,9 @@ class EvaluationConfig:
     window_s: float = 2.0  # steady-state window: the last window_s of the run
     perturbation_times_s: list[float] = field(default_factory=list)
     converged_task_error_mm: float = 10.0  # converged: steady RMS task error below this
+    # The recovery test ("stays within twice the steady level") reads the task error's moving
+    # RMS over this window [s], so one noise sample above 2x the RMS is not "unrecovered".
+    recovery_smoothing_s: float = 0.25
 
 
 @dataclasses.dataclass
@@ -434,6 +437,7 @@ def validate(s: Scenario) -> Scenario:
     _require(c.supervisor.rig_moved_max_hold_s >= 0,
              "controller.supervisor.rig_moved_max_hold_s must be >= 0")
     _require(s.evaluation.window_s > 0, "evaluation.window_s must be positive")
+    _require(s.evaluation.recovery_smoothing_s >= 0, "evaluation.recovery_smoothing_s >= 0")
     return s
 
 

@@ -73,9 +73,12 @@ def synthetic_log(seed=0):
     }
 
 
-def scenario(perturbations=(4.0, 7.0), window_s=2.0, converged_mm=10.0, lifted=False):
+def scenario(perturbations=(4.0, 7.0), window_s=2.0, converged_mm=10.0, lifted=False,
+             smoothing_s=0.0):
+    # smoothing_s = 0: the recovery test reads the raw error, so the closed forms hold.
     s = Scenario()
     s.evaluation.window_s = window_s
+    s.evaluation.recovery_smoothing_s = smoothing_s
     s.evaluation.perturbation_times_s = list(perturbations)
     s.evaluation.converged_task_error_mm = converged_mm
     s.robot.torque_limits_lifted = lifted
@@ -379,3 +382,31 @@ def test_without_reacquisitions_the_resume_metrics_are_none():
     assert m["time_to_resume_s"] is None
     assert m["resumed"] is None
     assert m["resumes"] == []
+
+
+def test_moving_rms_against_a_direct_computation():
+    from stereo_vs.metrics import moving_rms
+
+    t = np.arange(0.0, 2.0, 0.01)
+    rng = np.random.default_rng(3)
+    v = rng.normal(size=t.size)
+    v[50] = np.nan
+    out = moving_rms(t, v, 0.25)
+    for i in (0, 10, 49, 60, 120, 199):
+        window = v[(t > t[i] - 0.25) & (t <= t[i])]
+        expected = np.inf if np.any(np.isnan(window)) else np.sqrt(np.mean(window**2))
+        assert out[i] == pytest.approx(expected)
+    np.testing.assert_array_equal(moving_rms(t, -np.abs(v), 0.0), np.abs(v))
+
+
+def test_one_noise_spike_after_recovery_does_not_undo_it():
+    from stereo_vs.metrics import moving_rms, recovery_time
+
+    t = np.arange(0.0, 10.0, 0.01)
+    e = np.full(t.size, 1.0)
+    e[t < 1.0] = 50.0  # the transient
+    e[800] = 3.0  # one late sample above 2 x the steady level 1.0
+    raw = recovery_time(t, e, 0.0, 10.0, 2.0)
+    smooth = recovery_time(t, moving_rms(t, e, 0.25), 0.0, 10.0, 2.0)
+    assert raw[0] == pytest.approx(8.01)
+    assert smooth[1] and smooth[0] < 1.5
