@@ -5,13 +5,12 @@ Both ``deploy`` and ``emulate`` run a fixed-period loop: cycle ``k`` is due at
 by every process of the host). :class:`Pacer` sleeps until a cycle is due and records, per
 cycle, when it was due, when it really began and how long its work took, so the cycle
 period, its jitter and the missed deadlines are measured where they happen rather than
-inferred. A late cycle is run at once. No cycle is ever skipped (simulated time stays tied
-to the cycle count); what a long stall does is the pacer's ``max_lag_s``: None catches up
-(runs the missed cycles back to back, as Drake's ``Simulator.set_target_realtime_rate``
-does: right for a simulated world, whose time must follow the wall clock), a number
-re-anchors the schedule once a cycle starts more than that late (the following cycles are
-due one period apart from it: right for a controller, which should not run a burst of ticks
-on stale measurements).
+inferred. A late cycle is run at once and no cycle is skipped: after a stall the missed
+cycles run back to back, as Drake's ``Simulator.set_target_realtime_rate`` catches up, so
+simulated time stays tied to the wall clock. That is what keeps the emulator's robot time
+and deploy's clock together (re-anchoring deploy's schedule after a stall instead would
+leave its clock behind the robot's for good: its measurements would then be newer than it
+believes).
 
 Units: seconds everywhere; the statistics report milliseconds and say so in their names.
 """
@@ -43,19 +42,13 @@ class Pacer:
 
     Args:
         period_s: the cycle period [s].
-        max_lag_s: None: catch up after a stall; else re-anchor the schedule when a cycle
-            starts more than this late [s] (module docstring).
     """
 
-    def __init__(self, period_s: float, max_lag_s: float | None = None):
+    def __init__(self, period_s: float):
         if not (math.isfinite(period_s) and period_s > 0.0):
             raise ValueError(f"period_s must be positive, got {period_s}")
-        if max_lag_s is not None and not max_lag_s >= 0.0:
-            raise ValueError(f"max_lag_s must be >= 0 or None, got {max_lag_s}")
         self.period_s = float(period_s)
-        self.max_lag_s = max_lag_s
         self.start_s: float | None = None
-        self.resyncs = 0
         self._dues: list[float] = []
         self._starts: list[float] = []
         self._ends: list[float] = []
@@ -63,7 +56,6 @@ class Pacer:
     def start(self, at: float | None = None) -> float:
         """Sets the instant of cycle 0 (default: now); returns it."""
         self.start_s = now() if at is None else float(at)
-        self.resyncs = 0
         self._dues.clear()
         self._starts.clear()
         self._ends.clear()
@@ -82,10 +74,6 @@ class Pacer:
         if remaining > 0.0:
             time.sleep(remaining)
         t = now()
-        if self.max_lag_s is not None and t - due > self.max_lag_s:
-            self.start_s += t - due  # this cycle is due now; the next one a period later
-            self.resyncs += 1
-            due = t
         self._dues.append(due)
         self._starts.append(t)
         return t
@@ -111,11 +99,9 @@ class Pacer:
         return np.asarray(self._starts[:n]), np.asarray(self._ends[:n])
 
     def statistics(self) -> dict:
-        """:func:`cycle_statistics` of the cycles run so far, plus ``resyncs``."""
+        """:func:`cycle_statistics` of the cycles run so far."""
         starts, ends = self.records()
-        stats = cycle_statistics(starts, ends, self.period_s, self._dues[: starts.size])
-        stats["resyncs"] = self.resyncs
-        return stats
+        return cycle_statistics(starts, ends, self.period_s, self._dues[: starts.size])
 
 
 def _percentiles_ms(values) -> dict:

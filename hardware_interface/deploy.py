@@ -57,7 +57,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from hardware_interface import clock
-from hardware_interface.emulator import parse_udp_url
+from hardware_interface.emulator import add_priority_argument, apply_priority, parse_udp_url
 
 #: Log keys of the station-side truth, filled from the emulator's truth log.
 TRUTH_KEYS = ("p_W_target", "p_W_end_effector", "X_WCl", "R_ClB_true")
@@ -65,10 +65,6 @@ _TRUTH_SIZES = {"p_W_target": 3, "p_W_end_effector": 3, "X_WCl": 12, "R_ClB_true
 
 #: How long after a status arrives deploy's cycles begin [s] (scheduling wake-up margin).
 ARRIVAL_MARGIN_S = 2e-4
-
-#: A cycle later than this many cycles re-anchors deploy's schedule instead of running a
-#: burst of controller ticks on stale statuses (``clock.Pacer``); counted as ``resyncs``.
-MAX_LAG_CYCLES = 2
 
 #: Robot-side log keys and ports.
 ROBOT_LOGS = {"q": "tx90.position_measured", "v": "tx90.velocity_measured",
@@ -212,6 +208,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lockstep", type=float, metavar="MS",
                         help="not real time: each cycle starts on the robot's next status (at "
                         "most MS later; with emulate --lockstep and a longer MS there)")
+    add_priority_argument(parser)
     parser.add_argument("--allow-remote", action="store_true",
                         help="allow binding / sending to non-loopback addresses")
 
@@ -232,6 +229,7 @@ def run(args, scenario, out=sys.stdout) -> int:
     from stereo_vs.simulation import collect_log
     from stereo_vs.station import base_pose
 
+    apply_priority(args.nice, out)
     cycle_s = 1e-3 * args.cycle_ms
     duration = scenario.duration_s if args.duration is None else float(args.duration)
     source = None if args.tracker_source is None else parse_udp_url(args.tracker_source)
@@ -267,19 +265,20 @@ def run(args, scenario, out=sys.stdout) -> int:
         if t0 is None:
             _emit(out, "robot_not_available", waited_s=args.wait)
             return 1
+        split = split_s(cycle_s)
         if args.lockstep is not None:
-            # The HOLD sync_to_robot answered with makes a lockstep robot run its next
-            # cycle: the first status of the loop is the one after t0.
+            # The HOLD that sync_to_robot answered with makes a lockstep robot run its next
+            # cycle: the loop starts with that cycle's status, received in cycle 0.
             t0 += cycle_s
-        pacer = clock.Pacer(cycle_s, max_lag_s=MAX_LAG_CYCLES * cycle_s)
+        pacer = clock.Pacer(cycle_s)
         start = pacer.start(clock.now() + ARRIVAL_MARGIN_S)
-        context.SetTime(t0)
+        # From just before t0, so that cycle 0 has its receive (at t0 - split) too.
+        context.SetTime(t0 - 2.0 * split)
         simulator.Initialize()
         _emit(out, "start", monotonic_s=start, t=t0)
         events, code, slips = [], 0, 0
         available, unavailable_since = True, None
         n_cycles = int(round(duration / cycle_s))
-        split = split_s(cycle_s)
         for k in range(n_cycles):
             if args.lockstep is None:
                 pacer.wait(k)

@@ -57,6 +57,7 @@ import enum
 import gc
 import json
 import math
+import os
 import select
 import signal
 import sys
@@ -546,7 +547,7 @@ class Emulator:
                 frozen = not frozen
                 _emit(out, "freeze_start" if frozen else "freeze_end", t=t, monotonic_s=now)
             command = self._receive_commands(now, frozen)
-            if self.lockstep_s is not None and k > 0 and not frozen:
+            if self.lockstep_s is not None and k > 0 and not frozen and stop_cycles is None:
                 # Lockstep: the answer to the previous status, or the timeout.
                 deadline = now + self.lockstep_s
                 while command is None and (remaining := deadline - clock.now()) > 0.0:
@@ -640,12 +641,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lockstep", type=float, metavar="MS",
                         help="not real time: each cycle waits up to MS for the answer to the "
                         "previous status (with deploy --lockstep)")
+    add_priority_argument(parser)
     parser.add_argument("--allow-remote", action="store_true",
                         help="allow binding / sending to non-loopback addresses")
 
 
+def add_priority_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--nice", type=int, default=0, metavar="N",
+                        help="change the process's scheduling priority by N (negative: "
+                        "higher, as a real-time process runs; needs the privilege)")
+
+
+def apply_priority(increment: int, out) -> None:
+    """``os.nice(increment)``; without the privilege, says so and runs on unchanged."""
+    if increment == 0:
+        return
+    try:
+        os.nice(increment)
+    except OSError as error:
+        _emit(out, "priority_unchanged", nice=increment, reason=str(error))
+
+
 def run(args, scenario, out=sys.stdout) -> int:
     """``stereo-vs emulate``: builds the emulator from parsed ``args``, runs, writes truth."""
+    apply_priority(args.nice, out)
     cycle_s = 1e-3 * args.cycle_ms
     faults = FaultConfig(
         loss=args.loss / 100.0, delay_s=1e-3 * args.delay_ms, jitter_s=1e-3 * args.jitter_ms,

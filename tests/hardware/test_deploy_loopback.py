@@ -9,15 +9,14 @@ cycle (what ``deploy`` runs). The tracking reference is the simulation of the sa
 with the same overrides (``controller.period_s=0.004``), run once per module here, so the
 bound follows the scenario file instead of a stored number.
 
-The loss-free tracking run uses ``--lockstep``: both processes, real sockets, the same
-datagrams and the same one-cycle latency as in real time, but each cycle starts on the
-peer's datagram instead of the wall clock, so its result does not depend on whether a
-shared 2-core machine keeps up (in real time it does not while other work runs: the
-controller's tick then overruns its 4 ms and the loop degrades). The other runs are in real
-time: the watchdog tests are about wall-clock reaction times (``SLACK_S`` for scheduling);
-the lossy runs need the real-time loop, whose wall clock recovers from a lost datagram
-(lockstep does not, ``hardware_interface.deploy``), so their tracking bound is looser;
-``benchmarks/deploy_jitter.py`` measures the real-time loop.
+The runs are in real time, both processes at a raised priority (``PRIORITY``): on a
+2-core machine shared with other work, a starved controller overruns its 4 ms tick and the
+loop degrades. The loss-free tracking run is repeated in ``--lockstep`` (both processes,
+real sockets, the same datagrams and one-cycle latency, each cycle started by the peer's
+datagram instead of the wall clock), whose result does not depend on the machine keeping
+up. The watchdog tests assert the reaction in the robot's and deploy's own clocks exactly,
+and on the shared wall clock within ``SLACK_S``. ``benchmarks/deploy_jitter.py`` measures
+the real-time loop.
 
 The first tests check the deployment's building blocks in one process with real sockets:
 the split bridge cycle (the torque computed from a status leaves in the same cycle), the
@@ -44,8 +43,12 @@ DURATION_S = 5.0
 OVERRIDES = ["controller.period_s=0.004", f"duration_s={DURATION_S}"]
 EMULATOR_WATCHDOG_S = 0.050
 DEPLOY_WATCHDOG_CYCLES = 5
-# Scheduling slack of one process on a 2-core machine shared with other work [s].
-SLACK_S = 0.060
+# Scheduling slack of one process on a 2-core machine shared with other work [s], for the
+# wall-clock reaction times (the robot's and deploy's own clocks are asserted exactly).
+SLACK_S = 0.100
+# Both processes run at a raised priority, as real-time processes do (ignored, and reported,
+# where that is not permitted): other work on the machine must not starve their cycles.
+PRIORITY = ("--nice", "-10")
 
 
 class Process:
@@ -120,7 +123,7 @@ class Pair:
             "--tracker", f"udp://127.0.0.1:{self.tracker_port}", "--session", str(SESSION),
             "--watchdog-ms", str(1e3 * EMULATOR_WATCHDOG_S), "--duration",
             str(emulator_duration), "--wait", "60", "--truth-out", str(self.truth),
-            *emulator_args])
+            *PRIORITY, *emulator_args])
         ready = self.emulator.wait_for("ready", 60.0)
         self.robot = tuple(ready["robot"])
         self.tracker_source = tuple(ready["tracker_source"])
@@ -131,7 +134,7 @@ class Pair:
             "--session", str(SESSION), "--duration", str(deploy_duration),
             "--watchdog-cycles", str(DEPLOY_WATCHDOG_CYCLES), "--wait", "30",
             "--out", str(self.out), "--truth", str(self.truth), "--truth-wait", "10",
-            *deploy_args])
+            *PRIORITY, *deploy_args])
 
     def _start(self, args):
         process = Process(args)
@@ -292,16 +295,19 @@ def test_the_cli_hands_track_to_the_stereo_tracker(capsys):
 
 
 @pytest.mark.slow
+@pytest.mark.parametrize("lockstep", [False, True], ids=["real_time", "lockstep"])
 def test_tracking_through_deploy_and_emulate_matches_the_simulation(pair_factory,
-                                                                    simulated_error_mm):
-    pair = pair_factory(lockstep=True)
+                                                                    simulated_error_mm,
+                                                                    lockstep):
+    pair = pair_factory(lockstep=lockstep)
     try:
         code, metrics, stats = pair.finish()
     finally:
         summary = _emulator_summary(pair)
     assert code == 0, stats["events"]
     assert stats["truth"] and metrics["nan_detected"] is False
-    assert stats["cycles_off_robot_time"] == 0  # lockstep: every cycle on the robot's time
+    # Every cycle on the robot's time (lockstep); in real time, but for the odd late cycle.
+    assert stats["cycles_off_robot_time"] <= (0 if lockstep else 0.05 * DURATION_S / CYCLE_S)
     error = metrics["steady_task_error_rms_mm"]
     assert error is not None
     assert error <= 1.5 * simulated_error_mm, (error, simulated_error_mm, stats["events"])
@@ -377,11 +383,10 @@ def test_five_percent_packet_loss_still_tracks(pair_factory, simulated_error_mm)
         assert 0.02 * sent[name] <= injected[name]["lost"] <= 0.08 * sent[name], injected
     assert (stats["robot"]["statuses_accepted"]
             <= summary["statuses_sent"] - injected["status"]["lost"])
-    # Stated bound: 3x the simulation's steady error, in real time on a shared machine
-    # (1.5x without loss in lockstep, test above; about 1.3x in real time when the machine
-    # is quiet, benchmarks/results/deploy_jitter.json).
+    # Stated bound: 2x the simulation's steady error (1.5x without loss, test above;
+    # measured 1.26x at 5 % loss on the shared machine, 1.12x without).
     error = metrics["steady_task_error_rms_mm"]
-    assert error is not None and error <= 3.0 * simulated_error_mm, (
+    assert error is not None and error <= 2.0 * simulated_error_mm, (
         error, simulated_error_mm, stats["cycles"])
 
 

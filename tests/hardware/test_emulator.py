@@ -261,24 +261,18 @@ def test_pacer_waits_for_each_cycle():
         clock.Pacer(0.0)
 
 
-def test_pacer_re_anchors_after_a_stall_only_when_asked():
-    for max_lag, resyncs, late in ((None, 0, 2), (0.008, 1, 0)):
-        pacer = clock.Pacer(0.004, max_lag_s=max_lag)
-        pacer.start()
-        pacer.wait(0)
-        pacer.done()
-        time.sleep(0.040)  # a 10-cycle stall
-        t1 = pacer.wait(1)
-        pacer.done()
-        t2 = pacer.wait(2)
-        pacer.done()
-        assert pacer.resyncs == resyncs
-        if max_lag is None:
-            assert t2 - t1 < 0.004  # catching up: cycle 2 was already due
-        else:
-            assert t2 - t1 >= 0.004 - 1e-4  # re-anchored: one period after the late cycle
-        stats = pacer.statistics()
-        assert stats["resyncs"] == resyncs and stats["late_starts"] == late
+def test_pacer_catches_up_after_a_stall():
+    pacer = clock.Pacer(0.004)
+    pacer.start()
+    pacer.wait(0)
+    pacer.done()
+    time.sleep(0.040)  # a 10-cycle stall
+    t1 = pacer.wait(1)
+    pacer.done()
+    t2 = pacer.wait(2)
+    pacer.done()
+    assert t2 - t1 < 0.004  # cycle 2 was already due: no wait
+    assert pacer.statistics()["late_starts"] == 2
 
 
 # --- the process --------------------------------------------------------------------------
