@@ -141,6 +141,17 @@ CANDIDATES = [
      [f"controller.estimation.orientation_min_spread_m={spread}", f"seed={seed}"])
     for seed in (1, 2, 3)
     for spread in (0.01, 0.02, 0.05)
+] + [
+    # A second sweep pass from the tuned YAML prefers these on the short run (2.65 mm): a
+    # larger EKF pixel std lets jumped frames through the gate at a rig move (seed 1).
+    (f"pixel std 1.0 px, Kp 45, seed {seed}",
+     ["controller.estimation.ekf_pixel_std_px=1.0", "controller.gains.Kp=[45,45,45]",
+      f"seed={seed}"])
+    for seed in (1, 2, 3)
+] + [
+    (f"no acceleration feed-forward, seed {seed}",
+     ["controller.gains.desired_acceleration_feedforward=false", f"seed={seed}"])
+    for seed in (1, 2, 3)
 ]
 
 
@@ -359,18 +370,24 @@ def move_recovery(result: dict, moves_s=(4.0, 7.0)) -> dict:
 def stage_recovery(args, table=RECOVERY) -> dict:
     jobs = [(overrides, SCENARIO, None, True) for _, overrides in table]
     results = _map(full_run, jobs, args.workers)
-    out = {}
-    for (label, overrides), result in zip(table, results, strict=True):
-        m = result["metrics"]
-        out[label] = dict(move_recovery(result), overrides=overrides,
-                          steady_task_error_rms_mm=m["steady_task_error_rms_mm"],
-                          saturation_fraction=m["saturation_fraction"],
-                          task_rms_mm_by_segment=result["task_rms_mm_by_segment"])
-        moves = " | ".join(f"peak {v['peak_mm']:6.1f} mm rec {v['recovery_time_s']}"
-                           for v in out[label]["moves"])
-        print(f"{label:24s} {moves} | steady {m['steady_task_error_rms_mm']:.2f} mm "
-              f"sat {m['saturation_fraction']:.3f} (threshold {out[label]['threshold_mm']:.1f})")
-    return out
+    return {label: _summarise(label, result, overrides=overrides)
+            for (label, overrides), result in zip(table, results, strict=True)}
+
+
+def _summarise(label, result, **extra) -> dict:
+    """Rig-move recovery, steady error, saturation and segment RMS of one full run; printed."""
+    m = result["metrics"]
+    summary = dict(move_recovery(result), **extra,
+                   steady_task_error_rms_mm=m["steady_task_error_rms_mm"],
+                   saturation_fraction=m["saturation_fraction"],
+                   max_torque_fraction=m["max_torque_fraction"],
+                   task_rms_mm_by_segment=result["task_rms_mm_by_segment"])
+    moves = " | ".join(f"peak {v['peak_mm']:6.1f} mm rec {v['recovery_time_s']}"
+                       for v in summary["moves"])
+    segments = {k: round(v, 2) for k, v in result["task_rms_mm_by_segment"].items()}
+    print(f"{label:40s} {moves} | steady {m['steady_task_error_rms_mm']:.2f} mm "
+          f"sat {m['saturation_fraction']:.3f} | {segments}")
+    return summary
 
 
 def stage_final(args) -> dict:
@@ -455,19 +472,8 @@ def patched_full_run(patch_index, overrides) -> dict:
 
 def stage_patches(args) -> dict:
     results = _map(patched_full_run, [(k, []) for k in range(len(PATCHES))], args.workers)
-    out = {}
-    for (label, _, value, _), result in zip(PATCHES, results, strict=True):
-        m = result["metrics"]
-        out[label] = dict(move_recovery(result), patch_value=str(value),
-                          max_torque_fraction=m["max_torque_fraction"],
-                          steady_task_error_rms_mm=m["steady_task_error_rms_mm"],
-                          saturation_fraction=m["saturation_fraction"],
-                          task_rms_mm_by_segment=result["task_rms_mm_by_segment"])
-        moves = " | ".join(f"peak {v['peak_mm']:6.1f} mm rec {v['recovery_time_s']}"
-                           for v in out[label]["moves"])
-        print(f"{label:40s} {moves} | steady {m['steady_task_error_rms_mm']:.2f} mm "
-              f"segments {result['task_rms_mm_by_segment']}")
-    return out
+    return {label: _summarise(label, result, patch_value=str(value))
+            for (label, _, value, _), result in zip(PATCHES, results, strict=True)}
 
 
 def stage_candidates(args) -> dict:
