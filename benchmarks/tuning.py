@@ -23,12 +23,21 @@ Stages (``--stage``, default ``all``):
     Coordinate search from the YAML: each parameter in turn over a short list of values,
     keeping the best (objective: task RMS on the short run plus a saturation penalty).
 ``recovery``
-    Orientation-estimator parameters on 5.5 s runs through the first rig move (t = 4 s).
+    Estimation and supervisor options on full runs, per rig move: the peak error and the
+    time until the error stays within 2x the RMS before the first move.
+``candidates``
+    Full-run checks of gain and estimation choices near the swept optimum, over seeds 1-3
+    (the sweep's short runs see neither rig move).
+``patches``
+    Code changes this tuning may not make, measured by monkeypatching one run each: the
+    end-effector EKF's position random walk, and the plant's own effort limits (the URDF's
+    ``effort``, which a discrete MultibodyPlant clamps the actuation to even when
+    ``robot.torque_limits_lifted`` is set).
 ``final``
     Full runs of ``tx90_circle`` and ``paper_circle`` (``stereo_vs.metrics.compute_metrics``).
 
 Run: ``python3 benchmarks/tuning.py --stage final`` (two 10 s runs, about a minute on a free
-core); ``--stage all`` takes about 20 minutes with 2 workers. Timings are provisional (shared
+core); ``--stage all`` takes about 25 minutes with 2 workers. Timings are provisional (shared
 machine); the metrics are deterministic (every random draw is seeded by the scenario).
 """
 
