@@ -1,17 +1,17 @@
 """Cycle period jitter of ``stereo-vs deploy`` against ``stereo-vs emulate`` on loopback.
 
-For each bridge cycle (4 ms, what public CS8C clients run; 1 ms, the paper's), starts the
-emulator and deploy as two processes (``python -m stereo_vs.cli``) on ``tx90_circle`` and
-records what each measured (``hardware_interface.clock.Pacer``): the period p50/p99/max and
-its jitter ``|period - nominal|``, missed deadlines, re-anchorings of deploy's schedule, and
-the compute per cycle (deploy: the whole Diagram step, i.e. the controller tick plus the
-bridge and the tracker receiver; emulator: the station's step). Every controller system runs
-at the bridge cycle (deploy's default). The target of the issue: p99 period within 0.5 ms of
-4 ms. Also the run's steady task error against the emulator's truth.
+For each configuration of ``CONFIGURATIONS`` (bridge cycle 4 ms, what public CS8C clients
+run, or 1 ms, the paper's; controller period), starts the emulator and deploy as two
+processes (``python -m stereo_vs.cli``) on ``tx90_circle``, both at a raised priority
+(``--nice``), and records what each measured (``hardware_interface.clock.Pacer``): the
+period p50/p99/max, its jitter ``|period - nominal|``, missed deadlines, and the compute per
+cycle (deploy: the whole Diagram step, i.e. the controller tick plus the bridge and the
+tracker receiver; emulator: the station's step). The issue's target: p99 period within
+0.5 ms of 4 ms. Also the run's steady task error against the emulator's truth.
 
 Provisional: 2 cores shared with other work; the load average is recorded. Usage::
 
-    python3 benchmarks/deploy_jitter.py [--seconds 5] [--cycles-ms 4 1]
+    python3 benchmarks/deploy_jitter.py [--seconds 5] [--nice -10]
 
 writes ``benchmarks/results/deploy_jitter.json``.
 """
@@ -33,6 +33,9 @@ from hardware_interface.endpoints import UdpEndpoint
 RESULT = Path(__file__).resolve().parent / "results" / "deploy_jitter.json"
 SCENARIO = "tx90_circle"
 SESSION = 7
+#: (bridge cycle, controller period) [ms]: deploy's default at 4 ms; the paper's 1 ms for
+#: both; the 1 ms bridge with the controller every fourth cycle.
+CONFIGURATIONS = ((4.0, 4.0), (1.0, 1.0), (1.0, 4.0))
 
 
 def _read_event(process, name: str, timeout_s: float) -> dict:
@@ -46,12 +49,14 @@ def _read_event(process, name: str, timeout_s: float) -> dict:
     raise RuntimeError(f"no {name!r} event from {process.args[:4]}")
 
 
-def run_pair(cycle_ms: float, seconds: float, directory: Path) -> dict:
+def run_pair(cycle_ms: float, controller_ms: float, seconds: float, directory: Path,
+             nice: int) -> dict:
     """One emulate + deploy run; returns both sides' cycle statistics."""
     cli = [sys.executable, "-m", "stereo_vs.cli"]
-    sets = ["--set", f"duration_s={seconds}"]
-    truth = directory / f"truth_{cycle_ms}.npz"
-    out = directory / f"deploy_{cycle_ms}"
+    sets = ["--set", f"duration_s={seconds}", "--set",
+            f"controller.period_s={1e-3 * controller_ms!r}", "--nice", str(nice)]
+    truth = directory / f"truth_{cycle_ms}_{controller_ms}.npz"
+    out = directory / f"deploy_{cycle_ms}_{controller_ms}"
     with tempfile.TemporaryFile() as scratch:
         with UdpEndpoint() as probe:  # a free port for the tracker stream
             tracker_port = probe.address[1]
@@ -78,6 +83,8 @@ def run_pair(cycle_ms: float, seconds: float, directory: Path) -> dict:
     metrics = json.loads((out / "metrics.json").read_text())
     return {
         "cycle_ms": cycle_ms,
+        "controller_period_ms": controller_ms,
+        "nice": nice,
         "deploy_exit_code": deploy.returncode,
         "deploy": stats["cycles"],
         "emulator": emulator_summary["cycle_stats"],
@@ -94,17 +101,19 @@ def run_pair(cycle_ms: float, seconds: float, directory: Path) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0)
-    parser.add_argument("--cycles-ms", type=float, nargs="+", default=[4.0, 1.0])
+    parser.add_argument("--nice", type=int, default=-10,
+                        help="priority change of both processes (as deploy --nice)")
     args = parser.parse_args(argv)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
-        for cycle_ms in args.cycles_ms:
+        for cycle_ms, controller_ms in CONFIGURATIONS:
             load = os.getloadavg()
-            run = run_pair(cycle_ms, args.seconds, Path(tmp))
+            run = run_pair(cycle_ms, controller_ms, args.seconds, Path(tmp), args.nice)
             run["load_average_before"] = list(load)
             runs.append(run)
             d = run["deploy"]
-            print(f"{cycle_ms} ms: deploy period p50 {d['period']['p50_ms']:.3f} p99 "
+            print(f"{cycle_ms} ms bridge, {controller_ms} ms controller: deploy period p50 "
+                  f"{d['period']['p50_ms']:.3f} p99 "
                   f"{d['period']['p99_ms']:.3f} max {d['period']['max_ms']:.3f} ms, missed "
                   f"{d['missed_deadlines']}/{d['cycles']}, compute median "
                   f"{d['compute']['median_ms']:.3f} p99 {d['compute']['p99_ms']:.3f} ms")

@@ -4,9 +4,12 @@ The deployment Diagram wires ``LliRobot`` and ``TrackerReceiver`` to the ``contr
 exactly as ``stereo_vs.simulation`` wires the station (the same port names,
 ``simulation.WIRED_PORTS``). Every system of it runs at the bridge cycle ``cycle_s``
 (``controller.period_s`` is set to it unless ``--set controller.period_s=...`` says
-otherwise): the controller's Python tick costs about 1-2 ms on the 2-core development
-machine, so a 1 ms controller cannot keep up in real time there, while 4 ms (the public CS8C
-clients' cycle) leaves margin (``benchmarks/deploy_jitter.py`` measures it).
+otherwise). Measured on the 2-core development machine (``benchmarks/deploy_jitter.py``,
+provisional): at 4 ms (the public CS8C clients' cycle) the whole Diagram step costs 1.6 ms
+median, 3.7 ms p99, and the period's p99 is 4.2 ms with 1 % missed deadlines; a 1 ms
+controller costs 1.1 ms median per 1 ms tick and misses every deadline, so 4 ms is the
+default. A 1 ms bridge with the controller every fourth cycle (``--cycle-ms 1 --set
+controller.period_s=0.004``) also runs, with a period p99 of 2.3 ms.
 
 Real time: cycle ``k`` is run when it is due on ``CLOCK_MONOTONIC``
 (:class:`hardware_interface.clock.Pacer`, its phase set just after a robot status arrives,
