@@ -70,20 +70,19 @@ class Pacer:
     def wait(self, k: int) -> float:
         """Sleeps until cycle ``k`` is due (not at all when late); returns the start time."""
         due = self.due(k)
-        remaining = due - now()
-        if remaining > 0.0:
-            time.sleep(remaining)
+        sleep_until(due)
         t = now()
         self._dues.append(due)
         self._starts.append(t)
         return t
 
-    def begin(self, k: int) -> float:
-        """Records cycle ``k`` as due and begun now, without waiting (a lockstep loop)."""
+    def begin(self, k: int, due: float | None = None) -> float:
+        """Records cycle ``k`` as begun now, without waiting: for a loop started by an event
+        (a datagram's arrival). ``due``: when it was due [s] (default: now)."""
         t = now()
         if self.start_s is None:
             self.start(t)
-        self._dues.append(t)
+        self._dues.append(t if due is None else float(due))
         self._starts.append(t)
         return t
 
@@ -102,6 +101,13 @@ class Pacer:
         """:func:`cycle_statistics` of the cycles run so far."""
         starts, ends = self.records()
         return cycle_statistics(starts, ends, self.period_s, self._dues[: starts.size])
+
+
+def sleep_until(t: float) -> None:
+    """Sleeps until :func:`now` reaches ``t`` [s] (not at all when it has)."""
+    remaining = t - now()
+    if remaining > 0.0:
+        time.sleep(remaining)
 
 
 def _percentiles_ms(values) -> dict:

@@ -11,17 +11,18 @@ controller costs 1.1 ms median per 1 ms tick and misses every deadline, so 4 ms 
 default. A 1 ms bridge with the controller every fourth cycle (``--cycle-ms 1 --set
 controller.period_s=0.004``) also runs, with a period p99 of 2.3 ms.
 
-Real time: cycle ``k`` is run when it is due on ``CLOCK_MONOTONIC``
-(:class:`hardware_interface.clock.Pacer`, its phase set just after a robot status arrives,
-and the Simulator's time set to that status's robot time ``t0``, so the controller's clock
-is the robot's): ``Simulator.AdvanceTo(t0 + k * cycle_s + 2 split)`` processes, back to
-back, the receive of the statuses and the tracker poll at ``k cycle_s - split``, the
-controller tick at ``k cycle_s`` and the send of the command at ``k cycle_s + split``
-(:func:`build_deployment`; times from ``t0``), and
-returns; a late cycle runs at once. So the torque computed from a status leaves in the same
-cycle and reaches the robot before its next cycle: one cycle from measurement to applied
-torque, as with the public LLI clients (the simulation has none: its controller reads the
-plant's state at its tick).
+Real time: cycle ``k`` starts when the robot's status of that cycle arrives, as the public
+LLI clients run, within ``[-STATUS_EARLY_S, +STATUS_LATE_S]`` of when it is due on
+``CLOCK_MONOTONIC`` (:class:`hardware_interface.clock.Pacer`, its phase set by the arrival
+of a robot status, and the Simulator's time set to that status's robot time ``t0``, so the
+controller's clock is the robot's; a lost status makes a cycle start at the late bound, a
+late cycle starts at once): ``Simulator.AdvanceTo(t0 + k * cycle_s + 2 split)`` processes,
+back to back, the receive of the statuses and the tracker poll at ``k cycle_s - split``,
+the controller tick at ``k cycle_s`` and the send of the command at ``k cycle_s + split``
+(:func:`build_deployment`; times from ``t0``), and returns. So the torque computed from a
+status leaves in the same cycle and reaches the robot before its next cycle: one cycle from
+measurement to applied torque, as with the public LLI clients (the simulation has none:
+its controller reads the plant's state at its tick).
 
 Lockstep (``--lockstep MS``, with ``emulate --lockstep``): each cycle starts when the
 robot's next status arrives (at most ``MS`` later) instead of when the wall clock says, and
@@ -66,8 +67,11 @@ from hardware_interface.emulator import add_priority_argument, apply_priority, p
 TRUTH_KEYS = ("p_W_target", "p_W_end_effector", "X_WCl", "R_ClB_true")
 _TRUTH_SIZES = {"p_W_target": 3, "p_W_end_effector": 3, "X_WCl": 12, "R_ClB_true": 9}
 
-#: How long after a status arrives deploy's cycles begin [s] (scheduling wake-up margin).
-ARRIVAL_MARGIN_S = 2e-4
+#: Real time: a cycle starts when the robot's status of that cycle arrives, at the earliest
+#: ``STATUS_EARLY_S`` before and at the latest ``STATUS_LATE_S`` after the instant it is
+#: expected on deploy's schedule (a lost or late status: the cycle runs without it) [s].
+STATUS_EARLY_S = 1e-3
+STATUS_LATE_S = 1.5e-3
 
 #: Robot-side log keys and ports.
 ROBOT_LOGS = {"q": "tx90.position_measured", "v": "tx90.velocity_measured",
@@ -274,7 +278,7 @@ def run(args, scenario, out=sys.stdout) -> int:
             # cycle: the loop starts with that cycle's status, received in cycle 0.
             t0 += cycle_s
         pacer = clock.Pacer(cycle_s)
-        start = pacer.start(clock.now() + ARRIVAL_MARGIN_S)
+        start = pacer.start()  # the status of cycle k is due at start + k cycle_s
         # From just before t0, so that cycle 0 has its receive (at t0 - split) too.
         context.SetTime(t0 - 2.0 * split)
         simulator.Initialize()
@@ -283,11 +287,16 @@ def run(args, scenario, out=sys.stdout) -> int:
         available, unavailable_since = True, None
         n_cycles = int(round(duration / cycle_s))
         for k in range(n_cycles):
-            if args.lockstep is None:
-                pacer.wait(k)
-            else:  # the robot's next status, or the timeout (a lost one)
+            if args.lockstep is not None:  # the robot's next status, or the timeout
                 lli.status_readable(1e-3 * args.lockstep)
                 pacer.begin(k)
+            elif k == 0:  # its status was the one sync_to_robot took
+                pacer.begin(k, due=start)
+            else:  # on the status's arrival, as the public LLI clients run (S2)
+                due = pacer.due(k)
+                clock.sleep_until(due - STATUS_EARLY_S)
+                lli.status_readable(due + STATUS_LATE_S - clock.now())
+                pacer.begin(k, due=due)
             simulator.AdvanceTo(t0 + k * cycle_s + 2.0 * split)
             pacer.done()
             status = status_port.Eval(lli_context)

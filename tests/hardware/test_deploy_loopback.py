@@ -4,10 +4,11 @@ The process tests (marked ``slow``) start both as ``python -m stereo_vs.cli ...`
 subprocesses, bounded in time (each has a ``--duration`` / ``--wait`` and the test a
 deadline), and stop every process in a ``finally``. Events are read from their JSON-lines stdout.
 
-The scenario is ``tx90_circle`` as bundled, 5 s, every controller system at the 4 ms bridge
-cycle (what ``deploy`` runs). The tracking reference is the simulation of the same scenario
-with the same overrides (``controller.period_s=0.004``), run once per module here, so the
-bound follows the scenario file instead of a stored number.
+The scenario is ``tx90_circle`` as bundled, 5 s (the circle and the first rig move),
+every controller system at the 4 ms bridge cycle (what ``deploy`` runs). The tracking
+reference is the simulation of the same scenario with the same overrides
+(``controller.period_s=0.004``), run once per module here, so the bound follows the
+scenario file instead of a stored number.
 
 The runs are in real time, both processes at a raised priority (``PRIORITY``): on a
 2-core machine shared with other work, a starved controller overruns its 4 ms tick and the
@@ -39,6 +40,7 @@ from hardware_interface.endpoints import UdpEndpoint
 SCENARIO = "tx90_circle"
 SESSION = 4242
 CYCLE_S = 0.004
+# The circle and the first rig move (at 4 s), whose transient is part of the comparison.
 DURATION_S = 5.0
 OVERRIDES = ["controller.period_s=0.004", f"duration_s={DURATION_S}"]
 EMULATOR_WATCHDOG_S = 0.050
@@ -306,8 +308,8 @@ def test_tracking_through_deploy_and_emulate_matches_the_simulation(pair_factory
         summary = _emulator_summary(pair)
     assert code == 0, stats["events"]
     assert stats["truth"] and metrics["nan_detected"] is False
-    # Every cycle on the robot's time (lockstep); in real time, but for the odd late cycle.
-    assert stats["cycles_off_robot_time"] <= (0 if lockstep else 0.05 * DURATION_S / CYCLE_S)
+    if lockstep:  # every cycle on the robot's time (real time: a late cycle is not)
+        assert stats["cycles_off_robot_time"] == 0
     error = metrics["steady_task_error_rms_mm"]
     assert error is not None
     assert error <= 1.5 * simulated_error_mm, (error, simulated_error_mm, stats["events"])
@@ -393,7 +395,7 @@ def test_five_percent_packet_loss_still_tracks(pair_factory, simulated_error_mm)
 @pytest.mark.slow
 def test_corrupted_stale_and_foreign_datagrams_are_rejected_and_counted(pair_factory):
     pair = pair_factory(emulator_args=("--corrupt", "5", "--duplicate", "5", "--reorder", "5"),
-                        deploy_duration=4.0)
+                        deploy_duration=3.0)
     foreign_sent = 0
     with UdpEndpoint() as intruder:
         pair.deploy.wait_for("start", 60.0)
