@@ -137,11 +137,9 @@ RECOVERY = [
 ]
 
 
-# Full-run candidates around the swept optimum (the sweep's short runs see neither rig move):
-# the integral gain K1 winds up while the loop saturates after a move.
+# Full-run candidates around the swept optimum (the sweep's short runs see neither rig move).
 CANDIDATES = [
     ("as configured", []),
-    ("K1 8", ["controller.gains.K1=[8,8,8]"]),
     ("K1 2", ["controller.gains.K1=[2,2,2]"]),
     ("Kp 45", ["controller.gains.Kp=[45,45,45]"]),
     ("K2 0", ["controller.gains.K2=[0,0,0]"]),
@@ -150,6 +148,10 @@ CANDIDATES = [
      [f"controller.estimation.orientation_min_spread_m={spread}", f"seed={seed}"])
     for seed in (1, 2, 3)
     for spread in (0.01, 0.02, 0.05)
+] + [
+    (f"K1 {k1}, seed {seed}", [f"controller.gains.K1=[{k1},{k1},{k1}]", f"seed={seed}"])
+    for seed in (1, 2, 3)
+    for k1 in (4, 8)
 ] + [
     # A second sweep pass from the tuned YAML prefers these on the short run (2.65 mm): a
     # larger EKF pixel std lets jumped frames through the gate at a rig move (seed 1).

@@ -63,19 +63,25 @@ cameras:
 # alone costs 7 mm at q_jerk 50 with the old gains) and the 30 ms jumps of its velocity and
 # acceleration, which the feed-forward passes to the torque (J1 jumps of ~150 N m per frame)
 # and which saturate the drives near the circle's 80 % torque peaks; 50 is the best trade
-# with Kp = 30. Kp 12 -> 30 halves the loop error; K1 = 4 (8 is 0.5 mm better before the rig
-# moves but winds up while the loop saturates after one); K2, kappa, Kd: no clear gain.
+# with Kp = 30. Kp 12 -> 30 halves the loop error; K1 4 -> 8: the last-2-s RMS over seeds 1-3
+# is 3.2, 2.7, 3.3 mm against 3.9, 3.4, 4.5 mm (saturated ticks 14 % against 12 %); K2,
+# kappa, Kd: no clear gain. A larger EKF pixel std (1 px) with Kp 45 wins on the short run
+# but lets jumped frames through the gate at a rig move (195 mm peak, seed 1).
+# No target-acceleration feed-forward: with K1 8 the last-2-s RMS over seeds 1-3 is 3.1, 2.4,
+# 3.1 mm against 3.2, 2.7, 3.3 mm with it, and 11.5 % saturated ticks against 14 %: the
+# EKF's acceleration jumps cost more torque than the lag they remove at w = 3.5.
 # gate 0.99 (was 0.999): at a rig move both EKFs now reject 5 jumped frames in a row and
 # re-initialise together; with 0.999 the target EKF accepted a jumped frame after its
 # covariance grew, diverged (273 mm) and the arm saturated (193 mm peak, now 14 mm).
-# orientation_min_spread_m 0.01: the Kabsch fit after a rig move is accepted ~0.2 s sooner;
-# best segment RMS over seeds 1-3.
+# orientation_min_spread_m 0.01: the Kabsch fit after a rig move is accepted from a shorter arc;
+# best RMS in each of the three segments over seeds 1-3 (with K1 4; 0.02 was worst).
 controller:
   q_wrist_deg: [0.0, 33.8, 0.0]
   gains:
     Kp: [30.0, 30.0, 30.0]
-    K1: [4.0, 4.0, 4.0]
+    K1: [8.0, 8.0, 8.0]
     K2: [10.0, 10.0, 10.0]
+    desired_acceleration_feedforward: false
   estimation:
     ekf_q_jerk: 50.0
     ekf_gate_probability: 0.99
