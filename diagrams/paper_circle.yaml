@@ -44,8 +44,9 @@ cameras:
       position: [0.98, -1.60, 0.86]
       look_at: [0.05, -0.75, 0.55]
       roll_deg: -3.0
-# Gains and estimation as tx90_circle except q_jerk: the circle's jerk r w^3 is 200 m/s^3 at
-# w = 10 (23x tx90_circle's), and the target EKF's lag needs a faster filter: with the plant's
+# Gains and estimation as tx90_circle except K1 = 4, the acceleration feed-forward kept (at
+# w = 10 the target's 20 m/s^2 cannot be left to the feedback) and q_jerk: the jerk r w^3 is
+# 200 m/s^3 (23x tx90_circle's), and the target EKF's lag needs a faster filter: with the plant's
 # effort clamp lifted by a patch (benchmarks/tuning.py, stage patches), the task RMS before
 # the first rig move is 123 mm at q_jerk 50, 10 mm at 1000, 7 mm at 5000.
 controller:
