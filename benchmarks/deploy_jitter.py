@@ -2,8 +2,8 @@
 
 For each configuration of ``CONFIGURATIONS`` (bridge cycle 4 ms, what public CS8C clients
 run, or 1 ms, the paper's; controller period), starts the emulator and deploy as two
-processes (``python -m stereo_vs.cli``) on ``tx90_circle``, both at a raised priority
-(``--nice``), and records what each measured (``hardware_interface.clock.Pacer``): the
+processes (``python -m stereo_vs.cli``) on ``tx90_circle``, both under SCHED_FIFO
+(``--rt-priority``), and records what each measured (``hardware_interface.clock.Pacer``): the
 period p50/p99/max, its jitter ``|period - nominal|``, missed deadlines, and the compute per
 cycle (deploy: the whole Diagram step, i.e. the controller tick plus the bridge and the
 tracker receiver; emulator: the station's step). The issue's target: p99 period within
@@ -11,7 +11,7 @@ tracker receiver; emulator: the station's step). The issue's target: p99 period 
 
 Provisional: 2 cores shared with other work; the load average is recorded. Usage::
 
-    python3 benchmarks/deploy_jitter.py [--seconds 5] [--nice -10]
+    python3 benchmarks/deploy_jitter.py [--seconds 5] [--rt-priority 10]
 
 writes ``benchmarks/results/deploy_jitter.json``.
 """
@@ -50,11 +50,11 @@ def _read_event(process, name: str, timeout_s: float) -> dict:
 
 
 def run_pair(cycle_ms: float, controller_ms: float, seconds: float, directory: Path,
-             nice: int) -> dict:
+             rt_priority: int) -> dict:
     """One emulate + deploy run; returns both sides' cycle statistics."""
     cli = [sys.executable, "-m", "stereo_vs.cli"]
     sets = ["--set", f"duration_s={seconds}", "--set",
-            f"controller.period_s={1e-3 * controller_ms!r}", "--nice", str(nice)]
+            f"controller.period_s={1e-3 * controller_ms!r}", "--rt-priority", str(rt_priority)]
     truth = directory / f"truth_{cycle_ms}_{controller_ms}.npz"
     out = directory / f"deploy_{cycle_ms}_{controller_ms}"
     with tempfile.TemporaryFile() as scratch:
@@ -84,7 +84,7 @@ def run_pair(cycle_ms: float, controller_ms: float, seconds: float, directory: P
     return {
         "cycle_ms": cycle_ms,
         "controller_period_ms": controller_ms,
-        "nice": nice,
+        "rt_priority": rt_priority,
         "deploy_exit_code": deploy.returncode,
         "deploy": stats["cycles"],
         "emulator": emulator_summary["cycle_stats"],
@@ -101,14 +101,15 @@ def run_pair(cycle_ms: float, controller_ms: float, seconds: float, directory: P
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=5.0)
-    parser.add_argument("--nice", type=int, default=-10,
-                        help="priority change of both processes (as deploy --nice)")
+    parser.add_argument("--rt-priority", type=int, default=10,
+                        help="SCHED_FIFO priority of both processes (deploy --rt-priority)")
     args = parser.parse_args(argv)
     runs = []
     with tempfile.TemporaryDirectory() as tmp:
         for cycle_ms, controller_ms in CONFIGURATIONS:
             load = os.getloadavg()
-            run = run_pair(cycle_ms, controller_ms, args.seconds, Path(tmp), args.nice)
+            run = run_pair(cycle_ms, controller_ms, args.seconds, Path(tmp),
+                           args.rt_priority)
             run["load_average_before"] = list(load)
             runs.append(run)
             d = run["deploy"]

@@ -236,7 +236,7 @@ def run(args, scenario, out=sys.stdout) -> int:
     from stereo_vs.simulation import collect_log
     from stereo_vs.station import base_pose
 
-    apply_priority(args.nice, out)
+    apply_priority(args, out)
     cycle_s = 1e-3 * args.cycle_ms
     duration = scenario.duration_s if args.duration is None else float(args.duration)
     source = None if args.tracker_source is None else parse_udp_url(args.tracker_source)

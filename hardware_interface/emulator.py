@@ -649,22 +649,27 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def add_priority_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nice", type=int, default=0, metavar="N",
                         help="change the process's scheduling priority by N (negative: "
-                        "higher, as a real-time process runs; needs the privilege)")
+                        "higher; needs the privilege)")
+    parser.add_argument("--rt-priority", type=int, default=0, metavar="P",
+                        help="run under SCHED_FIFO at priority P (1-99), as real-time "
+                        "control processes do; needs the privilege (0: off)")
 
 
-def apply_priority(increment: int, out) -> None:
-    """``os.nice(increment)``; without the privilege, says so and runs on unchanged."""
-    if increment == 0:
-        return
+def apply_priority(args, out) -> None:
+    """``--nice`` and ``--rt-priority``; without the privilege, says so and runs on."""
     try:
-        os.nice(increment)
-    except OSError as error:
-        _emit(out, "priority_unchanged", nice=increment, reason=str(error))
+        if args.nice:
+            os.nice(args.nice)
+        if args.rt_priority:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
+    except (OSError, ValueError) as error:
+        _emit(out, "priority_unchanged", nice=args.nice, rt_priority=args.rt_priority,
+              reason=str(error))
 
 
 def run(args, scenario, out=sys.stdout) -> int:
     """``stereo-vs emulate``: builds the emulator from parsed ``args``, runs, writes truth."""
-    apply_priority(args.nice, out)
+    apply_priority(args, out)
     cycle_s = 1e-3 * args.cycle_ms
     faults = FaultConfig(
         loss=args.loss / 100.0, delay_s=1e-3 * args.delay_ms, jitter_s=1e-3 * args.jitter_ms,

@@ -371,6 +371,7 @@ def test_emulator_process_power_on_faults_watchdog_stop_and_tracker(tmp_path):
         # On the shared clock, from our last command (sent before silent_from): the same, plus
         # the cycle it waited to be read and 50 ms of scheduling slack on a shared machine.
         assert event["monotonic_s"] - silent_from <= 0.100 + 2 * CYCLE + 0.05
+        time.sleep(5 * CYCLE)  # the event is printed before that cycle's status is sent
         statuses = _drain_statuses(pc)
         assert statuses and statuses[-1].flags == F.BRAKES_ENGAGED | F.FAULT_WATCHDOG
 
