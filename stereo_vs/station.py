@@ -182,6 +182,13 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
     plant.set_name("plant")
     X_WB = base_pose(scenario)
     model = tx90.add_tx90(plant, X_WB=X_WB)
+    if r.torque_limits_lifted:
+        # The plant itself clamps actuation to the URDF's effort limits (as a drive would); a
+        # scenario that lifts the limits must lift these too, not only the actuator's clip.
+        # (By name: GetJointActuatorIndices is empty before Finalize.)
+        for name in tx90.JOINT_NAMES:
+            actuator = plant.GetJointActuatorByName(name, model)
+            plant.get_mutable_joint_actuator(actuator.index()).set_effort_limit(np.inf)
     add_table(plant, scenario.table)
     add_obstacles(plant, scenario.obstacles)
     plant.Finalize()

@@ -87,3 +87,24 @@ def test_marker_truth_is_the_forward_kinematics_of_the_marker_frame():
     R_ClB = R_WCl.T @ station.X_WB.rotation().matrix()
     np.testing.assert_allclose(
         station.diagram.GetOutputPort("truth.R_ClB").Eval(context), R_ClB.ravel(), atol=1e-12)
+
+
+@pytest.mark.parametrize("lifted", [False, True])
+def test_lifted_torque_limits_reach_the_plant_itself(lifted):
+    # The plant clamps actuation to its actuators' effort limits (as a drive would), besides
+    # the station's own clip: a scenario that lifts the limits must lift both.
+    s = load_scenario("tx90_circle", [f"robot.torque_limits_lifted={str(lifted).lower()}"])
+    station = make_station(s)
+    plant = station.plant
+    limits = [plant.get_joint_actuator(i).effort_limit()
+              for i in plant.GetJointActuatorIndices(station.model)]
+    context = station.diagram.CreateDefaultContext()
+    command = np.array([0.0, 3000.0, 0.0, 0.0, 0.0, 0.0])
+    station.diagram.GetInputPort("tx90.torque_commanded").FixValue(context, command)
+    applied = station.diagram.GetOutputPort("tx90.torque_measured").Eval(context)
+    if lifted:
+        assert np.all(np.isinf(limits))
+        assert applied[1] == 3000.0
+    else:
+        np.testing.assert_array_equal(limits, tx90.TORQUE_LIMIT)
+        assert applied[1] == tx90.TORQUE_LIMIT[1]
