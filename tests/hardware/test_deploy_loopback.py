@@ -311,12 +311,12 @@ def test_tracking_through_deploy_and_emulate_matches_the_simulation(pair_factory
     assert stats["truth"] and metrics["nan_detected"] is False
     if lockstep:  # every cycle on the robot's time (real time: a late cycle is not)
         assert stats["cycles_off_robot_time"] == 0
-    # Lockstep: the 1.5x. Real time on this shared 2-core machine: 2x (measured
-    # 1.1x-1.5x while other work ran; the loop's late cycles cost accuracy under load).
+    # The 1.5x, in both modes (measured in real time under SCHED_FIFO while other
+    # work ran: 1.2x-1.4x; lockstep about 1.0x: the bridge's one cycle of latency costs
+    # little, late cycles cost more).
     error = metrics["steady_task_error_rms_mm"]
-    bound = 1.5 if lockstep else 2.0
     assert error is not None
-    assert error <= bound * simulated_error_mm, (error, simulated_error_mm, stats["events"])
+    assert error <= 1.5 * simulated_error_mm, (error, simulated_error_mm, stats["events"])
     # The whole run went through the bridge: one command per cycle, statuses back, frames.
     cycles = int(round(DURATION_S / CYCLE_S))
     assert stats["cycles"]["cycles"] == cycles
@@ -389,10 +389,10 @@ def test_five_percent_packet_loss_still_tracks(pair_factory, simulated_error_mm)
         assert 0.02 * sent[name] <= injected[name]["lost"] <= 0.08 * sent[name], injected
     assert (stats["robot"]["statuses_accepted"]
             <= summary["statuses_sent"] - injected["status"]["lost"])
-    # Stated bound: 3x the simulation's steady error (measured 1.3x-1.5x at 5 % loss on
-    # the shared machine; under heavy load the loop has also diverged, which this catches).
+    # Stated bound: 2x the simulation's steady error (measured 1.4x-1.55x at 5 % loss on
+    # the shared machine under SCHED_FIFO).
     error = metrics["steady_task_error_rms_mm"]
-    assert error is not None and error <= 3.0 * simulated_error_mm, (
+    assert error is not None and error <= 2.0 * simulated_error_mm, (
         error, simulated_error_mm, stats["cycles"])
 
 
