@@ -4,15 +4,16 @@ The deployment Diagram wires ``LliRobot`` and ``TrackerReceiver`` to the ``contr
 exactly as ``stereo_vs.simulation`` wires the station (the same port names,
 ``simulation.WIRED_PORTS``). Every system of it runs at the bridge cycle ``cycle_s``
 (``controller.period_s`` is set to it unless ``--set controller.period_s=...`` says
-otherwise). Measured on the 2-core development machine (``benchmarks/deploy_jitter.py``,
-provisional): at 4 ms (the public CS8C clients' cycle) the whole Diagram step costs 1.6 ms
-median, 3.7 ms p99, and the period's p99 is 4.2 ms with 1 % missed deadlines; a 1 ms
-controller costs 1.1 ms median per 1 ms tick and misses every deadline, so 4 ms is the
-default. A 1 ms bridge with the controller every fourth cycle (``--cycle-ms 1 --set
-controller.period_s=0.004``) also runs, with a period p99 of 2.3 ms.
+otherwise). Measured on the 2-core development machine under SCHED_FIFO
+(``benchmarks/deploy_jitter.py``, provisional): at 4 ms (the public CS8C clients' cycle)
+the whole Diagram step costs 1.6 ms median, 4.0 ms p99, the period's p99 is 4.3 ms (jitter
+p99 0.47 ms) with 1.2 % missed deadlines; a 1 ms controller costs 1.1 ms median per 1 ms
+tick, misses every deadline and the loop diverges, so 4 ms is the default. A 1 ms bridge
+with the controller every fourth cycle (``--cycle-ms 1 --set controller.period_s=0.004``)
+also runs (period p99 2.5 ms, the ticks that run the controller overrun).
 
 Real time: cycle ``k`` starts when the robot's status of that cycle arrives, as the public
-LLI clients run, within ``[-STATUS_EARLY_S, +STATUS_LATE_S]`` of when it is due on
+LLI clients run, within ``[-STATUS_EARLY, +STATUS_LATE]`` cycles of when it is due on
 ``CLOCK_MONOTONIC`` (:class:`hardware_interface.clock.Pacer`, its phase set by the arrival
 of a robot status, and the Simulator's time set to that status's robot time ``t0``, so the
 controller's clock is the robot's; a lost status makes a cycle start at the late bound, a
@@ -68,10 +69,11 @@ TRUTH_KEYS = ("p_W_target", "p_W_end_effector", "X_WCl", "R_ClB_true")
 _TRUTH_SIZES = {"p_W_target": 3, "p_W_end_effector": 3, "X_WCl": 12, "R_ClB_true": 9}
 
 #: Real time: a cycle starts when the robot's status of that cycle arrives, at the earliest
-#: ``STATUS_EARLY_S`` before and at the latest ``STATUS_LATE_S`` after the instant it is
-#: expected on deploy's schedule (a lost or late status: the cycle runs without it) [s].
-STATUS_EARLY_S = 1e-3
-STATUS_LATE_S = 1.5e-3
+#: ``STATUS_EARLY`` cycles before and at the latest ``STATUS_LATE`` cycles after the instant
+#: it is expected on deploy's schedule (a lost or late status: the cycle runs without it);
+#: 1 ms and 1.5 ms at 4 ms.
+STATUS_EARLY = 0.25
+STATUS_LATE = 0.375
 
 #: Robot-side log keys and ports.
 ROBOT_LOGS = {"q": "tx90.position_measured", "v": "tx90.velocity_measured",
@@ -294,8 +296,8 @@ def run(args, scenario, out=sys.stdout) -> int:
                 pacer.begin(k, due=start)
             else:  # on the status's arrival, as the public LLI clients run (S2)
                 due = pacer.due(k)
-                clock.sleep_until(due - STATUS_EARLY_S)
-                lli.status_readable(due + STATUS_LATE_S - clock.now())
+                clock.sleep_until(due - STATUS_EARLY * cycle_s)
+                lli.status_readable(due + STATUS_LATE * cycle_s - clock.now())
                 pacer.begin(k, due=due)
             simulator.AdvanceTo(t0 + k * cycle_s + 2.0 * split)
             pacer.done()
