@@ -62,7 +62,7 @@ from types import SimpleNamespace
 import numpy as np
 
 from hardware_interface import clock
-from hardware_interface.emulator import add_priority_argument, apply_priority, parse_udp_url
+from hardware_interface.emulator import add_process_arguments, apply_priority, parse_udp_url
 
 #: Log keys of the station-side truth, filled from the emulator's truth log.
 TRUTH_KEYS = ("p_W_target", "p_W_end_effector", "X_WCl", "R_ClB_true")
@@ -217,9 +217,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lockstep", type=float, metavar="MS",
                         help="not real time: each cycle starts on the robot's next status (at "
                         "most MS later; with emulate --lockstep and a longer MS there)")
-    add_priority_argument(parser)
-    parser.add_argument("--allow-remote", action="store_true",
-                        help="allow binding / sending to non-loopback addresses")
+    add_process_arguments(parser)
 
 
 def _counters(status: dict) -> dict:

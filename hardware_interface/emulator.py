@@ -641,12 +641,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--lockstep", type=float, metavar="MS",
                         help="not real time: each cycle waits up to MS for the answer to the "
                         "previous status (with deploy --lockstep)")
-    add_priority_argument(parser)
+    add_process_arguments(parser)
+
+
+def add_process_arguments(parser: argparse.ArgumentParser) -> None:
+    """The options ``emulate`` and ``deploy`` share: priority and remote use."""
     parser.add_argument("--allow-remote", action="store_true",
                         help="allow binding / sending to non-loopback addresses")
-
-
-def add_priority_argument(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--nice", type=int, default=0, metavar="N",
                         help="change the process's scheduling priority by N (negative: "
                         "higher; needs the privilege)")
