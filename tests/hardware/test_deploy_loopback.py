@@ -376,6 +376,31 @@ def test_killing_the_emulator_makes_deploy_hold_within_its_watchdog_cycles(pair_
 
 
 @pytest.mark.slow
+def test_a_frozen_robot_brakes_deploy_holds_and_both_recover(pair_factory):
+    pair = pair_factory(emulator_args=("--freeze-at", "1.0", "--freeze-for", "0.2"),
+                        deploy_duration=2.5)
+    try:
+        code, metrics, stats = pair.finish()
+    finally:
+        summary = _emulator_summary(pair)
+    assert code == 0, stats["events"]
+    freeze = pair.emulator.wait_for("freeze_start", 1.0)
+    brakes = pair.emulator.wait_for("brakes", 1.0)
+    assert brakes["reason"] == "watchdog"  # it read nothing while frozen
+    assert freeze["t"] < brakes["t"] <= freeze["t"] + EMULATOR_WATCHDOG_S + CYCLE_S + 1e-9
+    # Deploy: unavailable (stale status) within its watchdog, back after the freeze once
+    # its HOLD stream has powered the robot on again.
+    events = [e["event"] for e in stats["events"]]
+    assert events[:2] == ["robot_unavailable", "robot_available"], stats["events"]
+    lost, back = stats["events"][:2]
+    assert lost["age_cycles"] == DEPLOY_WATCHDOG_CYCLES + 1 and lost["command_mode"] == "HOLD"
+    assert back["t"] >= freeze["t"] + 0.2
+    power_on = [e for e in pair.emulator.named("power_on") if e["t"] > brakes["t"]]
+    assert power_on and power_on[0]["t"] <= back["t"] + CYCLE_S
+    assert summary["power"] == "stopped" and metrics["nan_detected"] is False
+
+
+@pytest.mark.slow
 def test_five_percent_packet_loss_still_tracks(pair_factory, simulated_error_mm):
     pair = pair_factory(emulator_args=("--loss", "5"))
     try:
