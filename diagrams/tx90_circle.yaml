@@ -86,6 +86,11 @@ controller:
     ekf_q_jerk: 50.0
     ekf_gate_probability: 0.99
     orientation_min_spread_m: 0.01
+    # 10x the estimator's default: the end-effector EKF's encoder prediction then follows
+    # the frames faster after a rig move (its R_ClB hat is stale until the refit). Seeds 1-3:
+    # steady 2.45 / 2.03 / 2.49 mm (was 3.06 / 2.44 / 3.07), peak after the moves 28.5 / 24.0 /
+    # 31.9 mm (was 52.7 at seed 1), recovery 1.10 / 1.03 / 1.11 s (was 1.22).
+    ekf_encoder_position_random_walk: 1.0e-3
   supervisor:
     hold_on_rig_moved: false
   virtual_camera:

@@ -45,6 +45,7 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
 
 from stereo_vs import measurement
+from stereo_vs.control.ekf import EncoderModel
 from stereo_vs.robot import regressor as robot_regressor
 from stereo_vs.robot import tx90
 from stereo_vs.robot.controller_scene import (
@@ -194,6 +195,8 @@ def make_controller(scenario: Scenario) -> Controller:
                 rig, m, period_s=h, q_jerk=e.ekf_q_jerk, pixel_std_px=e.ekf_pixel_std_px,
                 gate_probability=e.ekf_gate_probability,
                 use_encoders=(m == "end_effector"),
+                encoder_model=EncoderModel(
+                    position_random_walk=e.ekf_encoder_position_random_walk),
             ),
         )
     builder.Connect(kin.GetOutputPort("p_BP"), ekf["end_effector"].GetInputPort("p_B"))

@@ -291,6 +291,9 @@ class EstimationConfig:
     ekf_q_jerk: float = 50.0  # white-jerk spectral density [m^2/s^5]
     ekf_pixel_std_px: float = 0.5
     ekf_gate_probability: float = 0.999
+    # The end-effector EKF predicts from the encoders; its position offset random walk
+    # [m^2/s] stands for the error of R_ClB hat times the arm's speed (EncoderModel).
+    ekf_encoder_position_random_walk: float = 1e-4
     orientation_window: int = 60  # pairs in the Kabsch window
     orientation_min_spread_m: float = 0.05
     orientation_residual_jump_m: float = 0.03
@@ -436,6 +439,8 @@ def validate(s: Scenario) -> Scenario:
              "controller.supervisor.target_settle_s must be >= 0")
     _require(c.supervisor.rig_moved_max_hold_s >= 0,
              "controller.supervisor.rig_moved_max_hold_s must be >= 0")
+    _require(s.controller.estimation.ekf_encoder_position_random_walk > 0,
+             "controller.estimation.ekf_encoder_position_random_walk must be > 0")
     _require(s.evaluation.window_s > 0, "evaluation.window_s must be positive")
     _require(s.evaluation.recovery_smoothing_s >= 0, "evaluation.recovery_smoothing_s >= 0")
     return s
