@@ -58,10 +58,10 @@ TARGET_CHAIN_PER_TICK_US = 150.0
 
 # The callbacks timed, per system class.
 TIMED = {
-    stereo_cameras.PinholeStereoCameras: ("_capture_to_published",),
+    stereo_cameras.PinholeStereoCameras: ("_expose_to_published",),
     triangulator.StereoTriangulator: ("_calc_result", "_calc_p_Cl", "_calc_status"),
     virtual_camera_system.VirtualCompositeCamera: ("_calc_visual", "_calc_output"),
-    visual_jacobian.VisualJacobian: ("_calc_J_img", "_calc_J_s", "_calc_Jdot_s"),
+    visual_jacobian.VisualJacobian: ("_calc_R_VB", "_calc_jacobians", "_calc_slice"),
     orientation_estimator.OrientationEstimator: ("_update",),
 }
 

@@ -6,7 +6,7 @@ time twice:
 - ``plain``: nothing wrapped; the real-time factor is ``sim_time / wall_time`` (and the same
   with process CPU time, less sensitive to the other work on this machine).
 - ``timed``: every LeafSystem callback of ``stereo_vs`` (methods named ``_calc*``,
-  ``_update*``, ``_initialize``, ``_capture*``, ``_publish``, ``_advance*``) is wrapped like
+  ``_update*``, ``_initialize``, ``_expose*``, ``_publish``, ``_advance*``) is wrapped like
   ``camera_chain.ExclusiveTimer`` (exclusive time: nested upstream callbacks reached through
   ``Eval`` are subtracted) but with CPU time, reported per system name as microseconds per
   1 ms tick and calls per tick. Whatever is not in a Python callback (plant, SceneGraph,
@@ -45,7 +45,7 @@ from stereo_vs.simulation import build_simulation  # noqa: E402
 
 RESULT = Path(__file__).resolve().parent / "results" / "realtime_factor.json"
 TARGET_RTF = 2.0
-CALLBACK_PREFIXES = ("_calc", "_update", "_initialize", "_capture", "_publish", "_advance")
+CALLBACK_PREFIXES = ("_calc", "_update", "_initialize", "_expose", "_publish", "_advance")
 
 
 def leaf_system_classes():
