@@ -52,6 +52,12 @@ SLACK_S = 0.100
 # reported, where that is not permitted): other work on the machine must not starve their
 # cycles. They sleep most of each cycle, so they leave the rest of the machine its share.
 PRIORITY = ("--rt-priority", "10")
+# The tracking tests measure accuracy through the bridge, not the watchdogs (which have their
+# own exact tests below): they run with the margins a real cell would use (12 cycles = 48 ms
+# at deploy, 100 ms at the robot), so one ~25 ms scheduling stall of a Python process does
+# not turn into a hold with the joints locked while the target moves on (seen: 98 mm).
+TRACKING_EMULATOR_ARGS = ("--watchdog-ms", "100")
+TRACKING_DEPLOY_ARGS = ("--watchdog-cycles", "12")
 
 
 class Process:
@@ -302,7 +308,8 @@ def test_the_cli_hands_track_to_the_stereo_tracker(capsys):
 def test_tracking_through_deploy_and_emulate_matches_the_simulation(pair_factory,
                                                                     simulated_error_mm,
                                                                     lockstep):
-    pair = pair_factory(lockstep=lockstep)
+    pair = pair_factory(lockstep=lockstep, emulator_args=TRACKING_EMULATOR_ARGS,
+                        deploy_args=TRACKING_DEPLOY_ARGS)
     try:
         code, metrics, stats = pair.finish()
     finally:
@@ -402,7 +409,8 @@ def test_a_frozen_robot_brakes_deploy_holds_and_both_recover(pair_factory):
 
 @pytest.mark.slow
 def test_five_percent_packet_loss_still_tracks(pair_factory, simulated_error_mm):
-    pair = pair_factory(emulator_args=("--loss", "5"))
+    pair = pair_factory(emulator_args=("--loss", "5", *TRACKING_EMULATOR_ARGS),
+                        deploy_args=TRACKING_DEPLOY_ARGS)
     try:
         code, metrics, stats = pair.finish()
     finally:
