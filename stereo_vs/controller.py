@@ -205,18 +205,18 @@ def make_controller(scenario: Scenario) -> Controller:
 
     # The 3D visual space (eqs. 2-8) for both markers; the desired point is the target plus
     # the scenario's standoff (fixed in B, mapped with the current R_ClB estimate).
+    position = {m: ekf[m].GetOutputPort("p_Cl") for m in measurement.MARKERS}
+    if np.any(np.asarray(c.desired_offset_B) != 0.0):
+        standoff = builder.AddNamedSystem("target_offset", TargetOffset(c.desired_offset_B))
+        builder.Connect(position["target"], standoff.GetInputPort("p_Cl"))
+        builder.Connect(orient.GetOutputPort("R_ClB"), standoff.GetInputPort("R_ClB"))
+        position["target"] = standoff.GetOutputPort("p_Cl_desired")
     vcam = {}
     for m in measurement.MARKERS:
         vcam[m] = builder.AddNamedSystem(f"virtual_camera_{m}", VirtualCompositeCamera(camera))
-        for port in ("p_Cl", "v_Cl", "a_Cl"):
+        builder.Connect(position[m], vcam[m].GetInputPort("p_Cl"))
+        for port in ("v_Cl", "a_Cl"):
             builder.Connect(ekf[m].GetOutputPort(port), vcam[m].GetInputPort(port))
-    if np.any(np.asarray(c.desired_offset_B) != 0.0):
-        standoff = builder.AddNamedSystem("target_offset", TargetOffset(c.desired_offset_B))
-        builder.Connect(ekf["target"].GetOutputPort("p_Cl"), standoff.GetInputPort("p_Cl"))
-        builder.Connect(orient.GetOutputPort("R_ClB"), standoff.GetInputPort("R_ClB"))
-        builder.Disconnect(ekf["target"].GetOutputPort("p_Cl"),
-                           vcam["target"].GetInputPort("p_Cl"))
-        builder.Connect(standoff.GetOutputPort("p_Cl_desired"), vcam["target"].GetInputPort("p_Cl"))
 
     # Visual Jacobian (eqs. 12-13) at the end-effector.
     jac = builder.AddNamedSystem("visual_jacobian", VisualJacobian(camera, n_joints=3))
