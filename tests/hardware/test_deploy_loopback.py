@@ -308,6 +308,17 @@ def test_the_cli_hands_track_to_the_stereo_tracker(capsys):
 # --- deploy + emulate, two processes -----------------------------------------------------
 
 
+def _run_pair(pair_factory, **kwargs):
+    """Runs one emulate + deploy pair to its end; returns (code, metrics, stats, summary)."""
+    pair = pair_factory(**kwargs)
+    try:
+        code, metrics, stats = pair.finish()
+    finally:
+        summary = _emulator_summary(pair)
+        pair.stop()
+    return code, metrics, stats, summary
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("lockstep", [False, True], ids=["real_time", "lockstep"])
 def test_tracking_through_deploy_and_emulate_matches_the_simulation(pair_factory,
@@ -316,13 +327,9 @@ def test_tracking_through_deploy_and_emulate_matches_the_simulation(pair_factory
     bound = 1.5 * simulated_error_mm  # the issue's 1.5x
     attempts = []
     for _ in range(1 if lockstep else REAL_TIME_ATTEMPTS):
-        pair = pair_factory(lockstep=lockstep, emulator_args=TRACKING_EMULATOR_ARGS,
-                            deploy_args=TRACKING_DEPLOY_ARGS)
-        try:
-            code, metrics, stats = pair.finish()
-        finally:
-            summary = _emulator_summary(pair)
-            pair.stop()
+        code, metrics, stats, summary = _run_pair(
+            pair_factory, lockstep=lockstep, emulator_args=TRACKING_EMULATOR_ARGS,
+            deploy_args=TRACKING_DEPLOY_ARGS)
         assert code == 0, stats["events"]
         assert stats["truth"] and metrics["nan_detected"] is False
         if lockstep:  # every cycle on the robot's time (real time: a late cycle is not)
@@ -425,13 +432,9 @@ def test_five_percent_packet_loss_still_tracks(pair_factory, simulated_error_mm)
     bound = 2.0 * simulated_error_mm
     attempts = []
     for _ in range(REAL_TIME_ATTEMPTS):
-        pair = pair_factory(emulator_args=("--loss", "5", *TRACKING_EMULATOR_ARGS),
-                            deploy_args=TRACKING_DEPLOY_ARGS)
-        try:
-            code, metrics, stats = pair.finish()
-        finally:
-            summary = _emulator_summary(pair)
-            pair.stop()
+        code, metrics, stats, summary = _run_pair(
+            pair_factory, emulator_args=("--loss", "5", *TRACKING_EMULATOR_ARGS),
+            deploy_args=TRACKING_DEPLOY_ARGS)
         assert code == 0, stats["events"]
         injected = summary["injected"]
         sent = {name: counts["passed"] + counts["lost"] for name, counts in injected.items()}
