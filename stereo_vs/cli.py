@@ -408,6 +408,10 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("stereo-vs: interrupted; no results written", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # e.g. ``stereo-vs scenarios | head -1``: the reader left
+        # Python would report the pipe again when it flushes stdout at exit.
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -492,12 +492,6 @@ def test_a_frozen_robot_brakes_deploy_holds_and_both_recover(pair_factory):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=False, reason=(
-    "known bug, open in issue 8: inside a full suite run (2 of 2 runs, never alone: 3 of 3 "
-    "passed) the controller raised a ValueError at cycle ~735 of 750 under 5 % corrupted, "
-    "duplicated and reordered robot datagrams; deploy's crash-safe path held and stopped "
-    "(exit 4). Find the raise (deploy's controller_failed event has the message) and turn "
-    "it into a rejected measurement, then remove this mark."))
 def test_corrupted_stale_and_foreign_datagrams_are_rejected_and_counted(pair_factory):
     # Lockstep with short waits: a corrupted (so never answered) datagram costs one wait.
     pair = pair_factory(emulator_args=("--corrupt", "5", "--duplicate", "5", "--reorder", "5",
