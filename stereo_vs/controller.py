@@ -31,6 +31,8 @@ enabled) and command bit-identical torques.
     - orientation_status
     - torque_status
     - Theta_hat
+    - target_estimate_status
+    - end_effector_estimate_status
     - constraint_status (constraints enabled only)
 
 Signal flow (Fig. 4 of the paper; every system runs at ``controller.period_s``)::
@@ -207,6 +209,7 @@ def controller_elements(scenario: Scenario):
     nominal_3dof = tx90.make_tx90_plant(mass_scale=c.knowledge.mass_scale, weld_wrist_at=q_wrist)
     theta_initial = robot_regressor.lumped_parameters(nominal_3dof)
     rig = estimated_rig(scenario)
+    camera = virtual_camera(scenario)
     constraints = None
     if c.constraints.enabled:  # obstacles and table in B: the mounting X_WB is calibrated
         X_WB = base_pose(scenario)
@@ -237,10 +240,11 @@ def controller_elements(scenario: Scenario):
             rig, m, period_s=h, q_jerk=e.ekf_q_jerk, pixel_std_px=ekf_pixel_std_px(scenario),
             gate_probability=e.ekf_gate_probability, use_encoders=(m == "end_effector"),
             encoder_model=EncoderModel(position_random_walk=e.ekf_encoder_position_random_walk),
+            domain=camera,
         ) for m in measurement.MARKERS},
         desired_offset_B=(np.asarray(c.desired_offset_B, float)
                           if np.any(np.asarray(c.desired_offset_B) != 0.0) else None),
-        camera=virtual_camera(scenario),
+        camera=camera,
         supervisor=supervisor_step.SupervisorParams(
             s.target_lost_after_s, s.marker_lost_after_s, hold_on_rig_moved=s.hold_on_rig_moved,
             rig_moved_max_hold_s=s.rig_moved_max_hold_s or np.inf,
@@ -380,7 +384,8 @@ def build_diagram(e: ControllerElements):
         for port in inputs[name][1:]:
             builder.ConnectInput(index, port)
     exports = ["tx90.torque_commanded", "X_s", "X_s_desired", "S_s_delta", "mode", "R_ClB",
-               "orientation_status", "torque_status", "Theta_hat"]
+               "orientation_status", "torque_status", "Theta_hat",
+               *(f"{m}_estimate_status" for m in measurement.MARKERS)]
     for name in exports + (["constraint_status"] if e.constraints is not None else []):
         builder.ExportOutput(signals[name], name)
     diagram = builder.Build()

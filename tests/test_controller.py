@@ -27,7 +27,8 @@ def test_the_deployable_interface_is_pixels_and_joint_state_in_torque_out(contro
     assert d.GetOutputPort("tx90.torque_commanded").size() == 6
     outputs = {d.get_output_port(i).get_name() for i in range(d.num_output_ports())}
     assert outputs == {"tx90.torque_commanded", "X_s", "X_s_desired", "S_s_delta", "mode",
-                       "R_ClB", "orientation_status", "torque_status", "Theta_hat"}
+                       "R_ClB", "orientation_status", "torque_status", "Theta_hat",
+                       "target_estimate_status", "end_effector_estimate_status"}
 
 
 @pytest.mark.parametrize("build", ["fused", "diagram"])

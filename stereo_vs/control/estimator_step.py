@@ -20,6 +20,7 @@ import numpy as np
 
 from stereo_vs import measurement
 from stereo_vs.control import ekf
+from stereo_vs.vision import virtual_camera as vc
 from stereo_vs.vision.projection import StereoRig, undistort_pixels_checked
 from stereo_vs.vision.triangulation import triangulate_stereo
 
@@ -88,6 +89,10 @@ class EstimatorParams:
     coast_after_s: float = 0.1
     coast_rate_stds: tuple[float, float] = (1.0, 10.0)
     max_pair_skew_s: float = 0.015
+    # The virtual camera whose domain the estimate must stay in (eqs. 8-13), or None: a
+    # measurement that would move the estimate out of it is rejected (counted as rejected),
+    # a prediction that leaves it loses the lock (counted as re-initialised).
+    domain: vc.VirtualCamera | None = None
 
     def __post_init__(self):
         measurement.port_name(self.marker)  # raises on an unknown marker
@@ -180,6 +185,8 @@ def _predict_to(p, now, meta, history, encoders):
     meta[_HEAD] = head
     if not math.isfinite(x.sum() + P.sum()):  # any NaN or inf propagates into the sum
         _lose_lock(meta, history)
+    elif p.domain is not None and not vc.in_domain(p.domain, x[ekf.POSITION]):
+        _lose_lock(meta, history)  # predicted out of the virtual cameras' domain
 
 
 def _lose_lock(meta, history):
@@ -264,7 +271,10 @@ def _apply(p, cameras, pixels, capture_time, meta, history):
         meta[_DROPPED] += 1.0
         return
     meta[_LAST_NIS] = min(out.result.nis, _NIS_CAP)
-    if not out.result.accepted:
+    # Accepted by the gate and, with a domain, the corrected estimate still inside it.
+    accepted = out.result.accepted and (p.domain is None or vc.in_domain(
+        p.domain, out.history.x[int(meta[_HEAD])][ekf.POSITION]))
+    if not accepted:
         meta[_REJECTED] += 1.0
         meta[_CONSECUTIVE_REJECTIONS] += 1.0
         return
@@ -288,6 +298,8 @@ def _initialise(p, now, pixels, capture_time, meta, history, encoders) -> bool:
     tri = triangulate_stereo(p.rig, pixels[0], pixels[1])
     if not tri.ok or capture_time < now - (p.slots - 1) * p.period_s:
         return False
+    if p.domain is not None and not vc.in_domain(p.domain, tri.p_Cl):
+        return False  # outside the virtual cameras' domain: dropped
     v_Cl = encoders[2] @ encoders[1] if encoders is not None else None
     x, P = ekf.initial_state(tri.p_Cl, p.rig, p.pixel_var, p.initial_velocity_std,
                              p.initial_acceleration_std, v_Cl=v_Cl)

@@ -52,6 +52,8 @@ class FusedController(LeafSystem):
         - orientation_status
         - torque_status
         - Theta_hat
+        - target_estimate_status
+        - end_effector_estimate_status
         - constraint_status (constraints enabled only)
 
     Inputs and outputs as the ``controller`` Diagram (``stereo_vs.controller``); every output
@@ -119,6 +121,8 @@ class FusedController(LeafSystem):
                             ("torque_status", self._torque["torque_status"]),
                             ("Theta_hat", self._adapt["Theta_hat"])):
             self.DeclareStateOutputPort(name, index)
+        for m in MARKERS:  # the EKFs' status (estimator_step.STATUS_FIELDS)
+            self.DeclareStateOutputPort(f"{m}_estimate_status", self._ekf[m]["estimate_status"])
         if e.constraints is not None:
             self.DeclareStateOutputPort("constraint_status", self._diag["constraint_status"])
         self._R_VB_key, self._R_VB = None, None

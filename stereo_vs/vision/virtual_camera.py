@@ -30,7 +30,12 @@ import math
 
 import numpy as np
 
-from stereo_vs.vision.projection import MAX_COORDINATE_M, as_point_batch, require_rotation
+from stereo_vs.vision.projection import (
+    MAX_COORDINATE_M,
+    MIN_DEPTH_M,
+    as_point_batch,
+    require_rotation,
+)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -89,6 +94,22 @@ def virtual_depths(camera: VirtualCamera, X_V) -> np.ndarray:
     _require_plausible(points, "X_V")
     depths = np.column_stack([camera.lam - points[:, 1], points[:, 0] + camera.lam])
     return depths[0] if single else depths
+
+
+def in_domain(camera: VirtualCamera, p_Cl) -> bool:
+    """True when the left-camera point ``p_Cl`` [m] maps (eq. 2) to an ``X_V`` that eqs. 8-13
+    accept: finite, within ``MAX_COORDINATE_M`` and in front of both virtual cameras. Never
+    raises on a 3-vector: the estimators reject a measurement outside this domain instead
+    of letting the projection raise (docs/method.md, note 4)."""
+    x_Cl, y_Cl, z_Cl = (float(c) for c in p_Cl)
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = camera.R_VCl.tolist()
+    x = r00 * x_Cl + r01 * y_Cl + r02 * z_Cl  # eq. 2
+    y = r10 * x_Cl + r11 * y_Cl + r12 * z_Cl
+    z = r20 * x_Cl + r21 * y_Cl + r22 * z_Cl
+    limit = MAX_COORDINATE_M
+    if not all(abs(c) <= limit for c in (x_Cl, y_Cl, z_Cl, x, y, z)):
+        return False  # also False for NaN
+    return camera.lam - y > MIN_DEPTH_M and x + camera.lam > MIN_DEPTH_M
 
 
 def _coordinates(points_or_point, name: str = "X_V"):
