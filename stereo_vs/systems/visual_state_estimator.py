@@ -70,7 +70,11 @@ class VisualStateEstimator(LeafSystem):
     filter; the estimate keeps predicting, ``time_since_measurement_s`` grows and ``valid``
     drops to 0 after ``stale_after_s``. Non-finite encoder inputs fall back to the
     constant-acceleration prediction for that tick. A Context whose time goes backwards
-    restarts the filter (counted). No output is ever NaN.
+    restarts the filter (counted). With a ``domain`` (the controller's virtual camera) the
+    estimate never leaves the points eqs. 8-13 can map (:func:`virtual_camera.in_domain`):
+    a stereo pair outside it starts nothing (dropped), a correction that would move the
+    estimate out of it is rejected like a gated one, and a prediction that leaves it loses
+    the lock (re-initialisation). No output is ever NaN.
     """
 
     def __init__(
