@@ -279,7 +279,7 @@ def error_budget(scenario, r, window_start_s) -> dict:
 def full_run(overrides, name=SCENARIO, duration_s=None, keep_error=False) -> dict:
     """One run of a bundled scenario; ``compute_metrics`` plus per-segment task RMS."""
     from stereo_vs.metrics import compute_metrics, task_error_vectors_mm
-    from stereo_vs.scenario import load_scenario
+    from stereo_vs.scenario import load_scenario, perturbation_times
     from stereo_vs.simulation import run_scenario
 
     scenario = load_scenario(name, list(overrides))
@@ -289,7 +289,7 @@ def full_run(overrides, name=SCENARIO, duration_s=None, keep_error=False) -> dic
     metrics = compute_metrics(result.log, scenario, result.wall_time_s)
     t = result.log["t"]
     e = np.linalg.norm(task_error_vectors_mm(result.log), axis=1)
-    edges = [1.5, *scenario.evaluation.perturbation_times_s, scenario.duration_s + 1e-9]
+    edges = [1.5, *perturbation_times(scenario), scenario.duration_s + 1e-9]
     segments = {}
     for a, b in zip(edges[:-1], edges[1:], strict=True):
         mask = (t >= a) & (t < b)

@@ -17,6 +17,7 @@ import math
 import numpy as np
 
 from stereo_vs.control.modes import Mode
+from stereo_vs.scenario import perturbation_times
 
 #: Log keys that come from the controller Diagram (``simulation.CONTROLLER_LOGS``); a
 #: non-finite value in any of them sets ``nan_detected``.
@@ -417,7 +418,7 @@ def compute_metrics(log: dict, scenario, wall_time_s: float, sim_time_s: float |
     threshold = float(evaluation.recovered_task_error_mm)
     hold = float(evaluation.recovered_hold_s)
     perturbations = []
-    for start, end, mask in perturbation_segments(t, evaluation.perturbation_times_s):
+    for start, end, mask in perturbation_segments(t, perturbation_times(scenario)):
         finite = e[mask][np.isfinite(e[mask])]
         peak = float(np.max(finite)) if finite.size else None
         # The task error is noisy at the sample level; "back within the bound and staying

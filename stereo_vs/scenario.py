@@ -553,6 +553,8 @@ class EvaluationConfig:
 
     # The steady-state window: the last window_s of the run.
     window_s: float = num(2.0, "s", f"[0.01, {MAX_DURATION_S:g}]")
+    # Times of the run's perturbations (recovery metrics per segment); empty: derived by
+    # perturbation_times() from the scenario itself (rig moves, a payload gripped mid-run).
     perturbation_times_s: list[float] = vec((), "s", "[0, inf)")
     # Converged: steady RMS task error below this.
     converged_task_error_mm: float = num(10.0, "mm", "[0.001, 1000000]")
@@ -1052,6 +1054,20 @@ def _load_file(path: Path) -> Scenario:
         return yaml_load_typed(schema=Scenario, data=text_, defaults=Scenario())
     except (RuntimeError, TypeError, ValueError) as e:
         raise ScenarioError(f"{path}: {' '.join(str(e).split())}") from e
+
+
+def perturbation_times(scenario: "Scenario") -> list[float]:
+    """The perturbation times [s] the metrics judge recovery after: ``evaluation.
+    perturbation_times_s`` when given, else derived from the world: every rig pose after
+    t = 0 (its start, ``cameras.rig_poses[k].time_s``) and the payload's attach time
+    (``robot.payload_attach_time_s`` > 0 with ``robot.payload_kg`` > 0); sorted, unique."""
+    explicit = [float(t) for t in scenario.evaluation.perturbation_times_s]
+    if explicit:
+        return sorted(explicit)
+    times = {float(pose.time_s) for pose in scenario.cameras.rig_poses if pose.time_s > 0.0}
+    if scenario.robot.payload_kg > 0.0 and scenario.robot.payload_attach_time_s > 0.0:
+        times.add(float(scenario.robot.payload_attach_time_s))
+    return sorted(times)
 
 
 def load_scenario(name_or_path: str | None = None, overrides: list[str] | tuple = ()) -> Scenario:

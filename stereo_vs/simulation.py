@@ -45,7 +45,7 @@ from pydrake.systems.primitives import LogVectorOutput
 
 from stereo_vs.controller import Controller, make_controller
 from stereo_vs.robot import tx90
-from stereo_vs.scenario import Scenario
+from stereo_vs.scenario import Scenario, perturbation_times
 from stereo_vs.station import Station, advance_to, make_station
 
 # log key -> (subsystem, port name)
@@ -149,7 +149,7 @@ def collect_log(sim: Simulation, context, scenario: Scenario) -> dict:
     limit = tx90.applied_torque_limit(scenario.robot.torque_limits_lifted)
     log["torque_limit_applied"] = limit
     log["torque_limit"] = tx90.TORQUE_LIMIT.copy()
-    log["perturbation_times_s"] = np.asarray(scenario.evaluation.perturbation_times_s, float)
+    log["perturbation_times_s"] = np.asarray(perturbation_times(scenario), float)
     R_WB = sim.station.X_WB.rotation().matrix()
     log["desired_offset_W"] = R_WB @ np.asarray(scenario.controller.desired_offset_B, float)
     camera = getattr(getattr(sim, "controller", None), "camera", None)  # deploy: no controller

@@ -532,3 +532,16 @@ def test_steady_error_splits_into_estimation_and_control():
     m = metrics.compute_metrics(log, scenario(), wall_time_s=4.0)
     assert m["estimation_error_rms_mm"] is None and m["control_error_rms_mm"] is None
     assert as_json(m) == m
+
+
+def test_perturbation_times_are_derived_from_the_rig_moves_and_the_payload_unless_given():
+    from stereo_vs.scenario import load_scenario, perturbation_times
+
+    circle = load_scenario("tx90_circle", ["evaluation.perturbation_times_s=[]"])
+    assert perturbation_times(circle) == [4.0, 7.0]  # its rig poses
+    assert perturbation_times(load_scenario("tx90_circle")) == [4.0, 7.0]  # as written
+    payload = load_scenario("tx90_payload", ["evaluation.perturbation_times_s=[]"])
+    assert perturbation_times(payload) == [payload.robot.payload_attach_time_s]
+    given = load_scenario("tx90_circle", ["evaluation.perturbation_times_s=[7.5, 2.0]"])
+    assert perturbation_times(given) == [2.0, 7.5]
+    assert perturbation_times(load_scenario("defaults")) == []  # nothing moves
