@@ -38,6 +38,20 @@ def setup():
     return scenario, _recorded_inputs(scenario, 0.6)
 
 
+def _running_controller(scenario, inputs, build=None):
+    """(controller, simulator, context) at t = 0.75 s after 0.15 s of the good ``inputs``
+    from t = 0.6 s: the estimators have initialised."""
+    controller = make_controller(scenario, build=build).diagram
+    simulator = Simulator(controller)
+    context = simulator.get_mutable_context()
+    context.SetTime(0.6)
+    for name, v in inputs.items():
+        controller.GetInputPort(name).FixValue(context, v)
+    simulator.Initialize()
+    simulator.AdvanceTo(0.75)
+    return controller, simulator, context
+
+
 def _corrupt(vector, value):
     """Pixel values replaced by ``value`` while the valid flags still say 1."""
     bad = vector.copy()
@@ -52,14 +66,7 @@ def _corrupt(vector, value):
 @pytest.mark.parametrize("value", [np.nan, np.inf, -np.inf])
 def test_non_finite_pixels_never_reach_the_torque(setup, marker, value):
     scenario, inputs = setup
-    controller = make_controller(scenario).diagram
-    simulator = Simulator(controller)
-    context = simulator.get_mutable_context()
-    context.SetTime(0.6)
-    for name, v in inputs.items():
-        controller.GetInputPort(name).FixValue(context, v)
-    simulator.Initialize()
-    simulator.AdvanceTo(0.75)  # good data first: the estimators initialise
+    controller, simulator, context = _running_controller(scenario, inputs)
     port = measurement.port_name(marker)
     torques = []
     for k in range(1, 60):
@@ -113,14 +120,7 @@ def test_a_stereo_pair_outside_the_virtual_cameras_domain_is_rejected_not_raised
     scenario, inputs = setup
     camera = virtual_camera(scenario)
     assert not vc.in_domain(camera, OUTSIDE_VIRTUAL_DOMAIN_Cl)
-    controller = make_controller(scenario, build=build).diagram
-    simulator = Simulator(controller)
-    context = simulator.get_mutable_context()
-    context.SetTime(0.6)
-    for name, v in inputs.items():
-        controller.GetInputPort(name).FixValue(context, v)
-    simulator.Initialize()
-    simulator.AdvanceTo(0.75)
+    controller, simulator, context = _running_controller(scenario, inputs, build)
     port = measurement.port_name(marker)
     before = controller.GetOutputPort(f"{marker}_estimate_status").Eval(context).copy()
     rig = estimated_rig(scenario)
