@@ -5,8 +5,9 @@ time twice:
 
 - ``plain``: nothing wrapped; the real-time factor is ``sim_time / wall_time`` (and the same
   with process CPU time, less sensitive to the other work on this machine).
-- ``timed``: every LeafSystem callback of ``stereo_vs`` (methods named ``_calc*``,
-  ``_update*``, ``_initialize``, ``_expose*``, ``_publish``, ``_advance*``) is wrapped like
+- ``timed``: every LeafSystem callback of ``stereo_vs`` (every method whose first or second
+  argument after ``self`` is ``context``: output calculations, cache entries, events such as
+  the fused controller's ``_tick`` and ``_kabsch_update``, their helpers) is wrapped like
   ``camera_chain.ExclusiveTimer`` (exclusive time: nested upstream callbacks reached through
   ``Eval`` are subtracted) but with CPU time, reported per system name as microseconds per
   1 ms tick and calls per tick. Whatever is not in a Python callback (plant, SceneGraph,
@@ -54,7 +55,6 @@ from stereo_vs.simulation import build_simulation  # noqa: E402
 
 RESULT = Path(__file__).resolve().parent / "results" / "realtime_factor.json"
 TARGET_RTF = 2.0
-CALLBACK_PREFIXES = ("_calc", "_update", "_initialize", "_expose", "_publish", "_advance")
 
 
 def leaf_system_classes():
@@ -92,11 +92,19 @@ class PerSystemTimer(ExclusiveTimer):
         return timed
 
 
+def is_callback(function) -> bool:
+    """A method taking ``(self, context, ...)`` (or ``(self, bound_argument, context, ...)``,
+    a ``functools.partial`` callback): what Drake calls back, or a helper of it (the exclusive
+    timing keeps a helper's time apart from its caller's; both count for their system)."""
+    names = list(inspect.signature(function).parameters)
+    return len(names) >= 2 and names[0] == "self" and "context" in names[1:3]
+
+
 def install(timer):
     originals = []
     for cls in leaf_system_classes():
         for name, member in list(vars(cls).items()):
-            if name.startswith(CALLBACK_PREFIXES) and inspect.isfunction(member):
+            if inspect.isfunction(member) and is_callback(member):
                 originals.append((cls, name, member))
                 setattr(cls, name, timer.wrap(name, member))
     return originals
