@@ -8,6 +8,8 @@ cache callbacks per tick of a Diagram of shells.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import LeafSystem, ValueProducer
@@ -31,8 +33,8 @@ _CAPTURE_TIMES = [measurement.CAPTURE_TIME, measurement.PER_CAMERA + measurement
 
 
 class FusedController(LeafSystem):
-    """Every controller element in one LeafSystem, each element's state in its own discrete
-    state groups.
+    """Every controller element in one LeafSystem, each element's state groups in their own
+    blocks of one discrete state vector.
 
     .. pydrake_system::
 
@@ -55,8 +57,9 @@ class FusedController(LeafSystem):
         - constraint_status (constraints enabled only)
 
     Inputs and outputs as the ``controller`` Diagram (``stereo_vs.controller``); every output
-    is a state output port. Two periodic discrete updates on the same 1 ms grid (offset 0),
-    both reading the pre-update Context like the Diagram's shells:
+    is a block of the state vector (evaluated once per change of the state). Two periodic
+    discrete updates on the same 1 ms grid (offset 0), both reading the pre-update Context
+    like the Diagram's shells:
 
     - the Kabsch update (:mod:`stereo_vs.vision.orientation_step`): triangulates the
       end-effector's pixels and, when a new capture appears, takes the pair with the
@@ -82,22 +85,25 @@ class FusedController(LeafSystem):
         self._pixels = {m: self.DeclareVectorInputPort(measurement.port_name(m), measurement.SIZE)
                         for m in MARKERS}
 
-        def groups(initial):
-            return {name: self.DeclareDiscreteState(value) for name, value in initial.items()}
-
-        self._ekf = {m: groups(es.initial_state(e.estimators[m])) for m in MARKERS}
-        self._orient = groups(os_.initial_state(e.orientation))
-        self._sup = groups(ss.initial_state(e.supervisor))
-        self._ref = self.DeclareDiscreteState(rs.initial_state())
-        self._adapt = groups(sv.adaptive_initial_state(e.adaptive))
-        self._wrist = groups(sv.wrist_initial_state())
-        self._torque = groups(sv.torque_initial_state())
-        self._classical = groups(cs.initial_state()) if e.classical is not None else None
+        # Every element's state groups are blocks of one discrete state vector: one pydrake
+        # call reads (or writes) all of them, where a group each cost ~2 us per group per tick.
+        self._initial = []
+        self._ekf = {m: self._blocks(es.initial_state(e.estimators[m])) for m in MARKERS}
+        self._orient = self._blocks(os_.initial_state(e.orientation))
+        self._sup = self._blocks(ss.initial_state(e.supervisor))
+        self._ref = self._blocks({"x": rs.initial_state()})["x"]
+        self._adapt = self._blocks(sv.adaptive_initial_state(e.adaptive))
+        self._wrist = self._blocks(sv.wrist_initial_state())
+        self._torque = self._blocks(sv.torque_initial_state())
+        self._classical = (self._blocks(cs.initial_state()) if e.classical is not None
+                           else None)
         diagnostics = {"X_s": np.zeros(3), "X_s_desired": np.zeros(3), "S_s_delta": np.zeros(3)}
         if e.constraints is not None:
-            self._bad = self.DeclareDiscreteState(1)
+            self._bad = self._blocks({"bad": np.zeros(1)})["bad"]
             diagnostics["constraint_status"] = np.zeros(fs.STATUS_SIZE)
-        self._diag = groups(diagnostics)
+        self._diag = self._blocks(diagnostics)
+        self._xd = self.DeclareDiscreteState(np.concatenate(self._initial))
+        del self._initial
 
         # Forward kinematics once per tick, shared by the two updates.
         self._kinematics = self.DeclareCacheEntry(
@@ -111,16 +117,19 @@ class FusedController(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._tick)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
 
-        for name, index in (("tx90.torque_commanded", self._torque["tau"]),
-                            ("X_s", self._diag["X_s"]), ("X_s_desired", self._diag["X_s_desired"]),
-                            ("S_s_delta", self._diag["S_s_delta"]), ("mode", self._sup["mode"]),
-                            ("R_ClB", self._orient["R_ClB"]),
-                            ("orientation_status", self._orient["orientation_status"]),
-                            ("torque_status", self._torque["torque_status"]),
-                            ("Theta_hat", self._adapt["Theta_hat"])):
-            self.DeclareStateOutputPort(name, index)
+        outputs = [("tx90.torque_commanded", self._torque["tau"]),
+                   ("X_s", self._diag["X_s"]), ("X_s_desired", self._diag["X_s_desired"]),
+                   ("S_s_delta", self._diag["S_s_delta"]), ("mode", self._sup["mode"]),
+                   ("R_ClB", self._orient["R_ClB"]),
+                   ("orientation_status", self._orient["orientation_status"]),
+                   ("torque_status", self._torque["torque_status"]),
+                   ("Theta_hat", self._adapt["Theta_hat"])]
         if e.constraints is not None:
-            self.DeclareStateOutputPort("constraint_status", self._diag["constraint_status"])
+            outputs.append(("constraint_status", self._diag["constraint_status"]))
+        for name, block in outputs:
+            self.DeclareVectorOutputPort(
+                name, block.stop - block.start, functools.partial(self._calc_block, block),
+                prerequisites_of_calc={self.discrete_state_ticket(self._xd)})
         self._R_VB_key, self._R_VB = None, None
 
     @property
@@ -139,10 +148,24 @@ class FusedController(LeafSystem):
             self._R_VB_key = key
         return self._R_VB
 
+    def _blocks(self, initial: dict) -> dict[str, slice]:
+        """Appends an element's state groups to the state vector; their blocks in it."""
+        start = sum(value.size for value in self._initial)
+        blocks = {}
+        for name, value in initial.items():
+            value = np.asarray(value, dtype=float).reshape(-1)
+            blocks[name] = slice(start, start + value.size)
+            start += value.size
+            self._initial.append(value)
+        return blocks
+
     @staticmethod
-    def _mutable(discrete_state, indices) -> dict:
-        """Views of the groups ``indices`` in ``discrete_state`` (writes go to the state)."""
-        return {name: discrete_state.get_mutable_value(i) for name, i in indices.items()}
+    def _views(x, blocks) -> dict:
+        """Views of the blocks ``blocks`` of the state vector ``x`` (writes go to ``x``)."""
+        return {name: x[block] for name, block in blocks.items()}
+
+    def _calc_block(self, block, context, output):
+        output.SetFromVector(context.get_discrete_state(self._xd).get_value()[block])
 
     def _chain(self, now, R_ClB, ekf, mode, x_ref, v, kin):
         """The Diagram's feedthrough chain from the pre-update state: the reference inputs and
@@ -189,35 +212,38 @@ class FusedController(LeafSystem):
 
     # ---- events ----------------------------------------------------------------------------
     def _initialize(self, context, discrete_state):
-        xd = context.get_discrete_state()
-        ekf = {m: {name: xd.get_value(self._ekf[m][name]) for name in ("p_Cl", "v_Cl", "a_Cl")}
-               for m in MARKERS}
+        x = context.get_discrete_state(self._xd).get_value()
+        ekf = {m: self._views(x, self._ekf[m]) for m in MARKERS}
         q, v = self._q.Eval(context), self._v.Eval(context)
-        u, r = self._chain(context.get_time(), xd.get_value(self._orient["R_ClB"]), ekf,
-                           xd.get_value(self._sup["mode"]), xd.get_value(self._ref), v,
+        u, r = self._chain(context.get_time(), x[self._orient["R_ClB"]], ekf,
+                           x[self._sup["mode"]], x[self._ref], v,
                            self._kinematics.Eval(context))
-        discrete_state.get_mutable_value(self._ref)[:] = rs.initialized(r, context.get_time())
+        new = discrete_state.get_mutable_value(self._xd)
+        new[self._ref] = rs.initialized(r, context.get_time())
         # The diagnostics before the first tick: what the Diagram's ports would show.
-        self._write_diagnostics(discrete_state, u, r, q, v)
+        self._write_diagnostics(new, u, r, q, v)
 
-    def _write_diagnostics(self, discrete_state, u, r, q, v, constraint_status=None):
-        diag = self._mutable(discrete_state, self._diag)
+    def _write_diagnostics(self, new, u, r, q, v, constraint_status=None):
+        """The diagnostic blocks of ``new`` (the state vector after the update)."""
+        diag = self._views(new, self._diag)
         diag["X_s"][:], diag["X_s_desired"][:], diag["S_s_delta"][:] = (
             u.X_s, u.X_s_desired, r.S_s_delta)
         if self._e.constraints is not None:
             if constraint_status is None:
                 _, constraint_status = self._e.constraints(q, v)
             diag["constraint_status"][:-1] = constraint_status
-            diag["constraint_status"][-1] = discrete_state.get_mutable_value(self._bad)[0]
+            diag["constraint_status"][-1] = new[self._bad][0]
 
     def _kabsch_update(self, context, discrete_state):
         e = self._e
         if not e.orientation_online:  # controller.orientation: prior
             return
         raw = self._pixels["end_effector"].Eval(context)
-        book = {"book": context.get_discrete_state().get_value(self._orient["book"])}
+        book = {"book": context.get_discrete_state(self._xd).get_value()[self._orient["book"]]}
+        new = None
         if e.orientation.history_size > 0:  # p_B at every tick, for pairing at capture time
-            os_.record_kinematics(e.orientation, self._mutable(discrete_state, self._orient),
+            new = discrete_state.get_mutable_value(self._xd)
+            os_.record_kinematics(e.orientation, self._views(new, self._orient),
                                   context.get_time(), self._kinematics.Eval(context)[:3])
         # Triangulate only a new capture (its status carries the later capture time).
         if not os_.is_new_pair(book, (1.0, 0.0, max(raw[_CAPTURE_TIMES]))):
@@ -226,8 +252,9 @@ class FusedController(LeafSystem):
         if not os_.is_new_pair(book, tri[3:]):
             return
         kin = self._kinematics.Eval(context)
-        os_.step(e.orientation, self._mutable(discrete_state, self._orient), kin[:3], tri[:3],
-                 tri[3:])
+        if new is None:
+            new = discrete_state.get_mutable_value(self._xd)
+        os_.step(e.orientation, self._views(new, self._orient), kin[:3], tri[:3], tri[3:])
 
     def _tick(self, context, discrete_state):
         e = self._e
@@ -237,15 +264,16 @@ class FusedController(LeafSystem):
         # Every element's state: views of the update's copy, which holds the pre-update
         # values until the element's own step writes it. The Kabsch update writes its groups
         # into the same copy, perhaps before this one: its outputs are read from the Context.
-        xd = context.get_discrete_state()
-        R_ClB = xd.get_value(self._orient["R_ClB"])
-        orientation_status = xd.get_value(self._orient["orientation_status"])
-        ekf = {m: self._mutable(discrete_state, self._ekf[m]) for m in MARKERS}
-        sup = self._mutable(discrete_state, self._sup)
-        adaptive = self._mutable(discrete_state, self._adapt)
-        wrist = self._mutable(discrete_state, self._wrist)
-        torque = self._mutable(discrete_state, self._torque)
-        x_ref = discrete_state.get_mutable_value(self._ref)
+        x = context.get_discrete_state(self._xd).get_value()
+        new = discrete_state.get_mutable_value(self._xd)
+        R_ClB = x[self._orient["R_ClB"]]
+        orientation_status = x[self._orient["orientation_status"]]
+        ekf = {m: self._views(new, self._ekf[m]) for m in MARKERS}
+        sup = self._views(new, self._sup)
+        adaptive = self._views(new, self._adapt)
+        wrist = self._views(new, self._wrist)
+        torque = self._views(new, self._torque)
+        x_ref = new[self._ref]
         # What other elements read of these, copied before their owners step.
         mode = sup["mode"].copy()
         statuses = [ekf[m]["estimate_status"].copy() for m in MARKERS]
@@ -256,7 +284,7 @@ class FusedController(LeafSystem):
         if e.classical is None:
             a_in = sv.AdaptiveInputs(q[:3], v[:3], r.qr_dot, r.qr_ddot, r.S_q, mode)
         else:  # computed torque through eq. (26) (classical_step)
-            classical = self._mutable(discrete_state, self._classical)
+            classical = self._views(new, self._classical)
             c_out = self._classical_reference(now, q, u, R_ClB, ekf, kin, classical)
             a_in = sv.AdaptiveInputs(q[:3], v[:3], c_out.qr_dot, c_out.qr_ddot, c_out.S_q,
                                      mode)
@@ -279,5 +307,5 @@ class FusedController(LeafSystem):
         sv.wrist_update(e.wrist, wrist, w_out)
         sv.torque_update(e.torque_limit, torque, a_out.tau, w_out.tau, tau_constraint)
         if e.constraints is not None and constraint_status[fs.STATUS["ok"]] == 0.0:
-            discrete_state.get_mutable_value(self._bad)[0] += 1.0
-        self._write_diagnostics(discrete_state, u, r, q, v, constraint_status)
+            new[self._bad] += 1.0
+        self._write_diagnostics(new, u, r, q, v, constraint_status)
