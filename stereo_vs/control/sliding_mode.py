@@ -30,6 +30,8 @@ Gains ``Kp``, ``K1``, ``K2`` may be scalars, length-3 vectors (a diagonal) or 3x
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 #: Default limit on the 2-norm condition number of J_s hat above which the nominal joint
@@ -146,9 +148,59 @@ def nominal_visual_acceleration(
     )  # docs/method.md, note 8
 
 
+def _cofactors(a, b, c, d, e, f, g, h, i) -> tuple:
+    """The cofactor matrix of ``[[a, b, c], [d, e, f], [g, h, i]]``, row-major (9 floats):
+    ``adj(J) = cof(J)^T``, ``det J = a C00 + b C01 + c C02``."""
+    return (e * i - f * h, f * g - d * i, d * h - e * g,
+            c * h - b * i, a * i - c * g, b * g - a * h,
+            b * f - c * e, c * d - a * f, a * e - b * d)
+
+
+def _condition_number_3x3(J: tuple, C: tuple, det: float) -> float:
+    """The 2-norm condition number of a finite 3x3 ``J`` (row-major floats) from its
+    cofactors ``C`` and determinant, in closed form (no SVD).
+
+    The squared singular values are the roots of ``l^3 - c2 l^2 + c1 l - c0`` with
+    ``c2 = |J|_F^2``, ``c1 = |cof J|_F^2``, ``c0 = det^2`` (each a sum of squares: no
+    cancellation). The largest root by the trigonometric formula; the two others from
+    ``l_mid l_min = c0 / l_max`` and ``l_mid + l_min = (c1 - c0 / l_max) / l_max``, the
+    smallest as a quotient, so it keeps its relative accuracy however small it is.
+    """
+    c2 = math.fsum(x * x for x in J)
+    c1 = math.fsum(x * x for x in C)
+    c0 = det * det
+    if c0 == 0.0 or c2 == 0.0:
+        return math.inf
+    m = c2 / 3.0
+    p = max(m * m - c1 / 3.0, 0.0)  # the depressed cubic t^3 - 3 p t - 2 r, l = t + m
+    r = m * m * m - 0.5 * m * c1 + 0.5 * c0
+    if p > 0.0:
+        cosine = max(-1.0, min(1.0, r / (p * math.sqrt(p))))
+        l_max = m + 2.0 * math.sqrt(p) * math.cos(math.acos(cosine) / 3.0)
+    else:  # three equal singular values
+        l_max = m
+    product = c0 / l_max  # l_mid l_min
+    total = max((c1 - product) / l_max, 0.0)  # l_mid + l_min
+    l_mid = 0.5 * (total + math.sqrt(max(total * total - 4.0 * product, 0.0)))
+    l_min = product / l_mid if l_mid > 0.0 else 0.0
+    if not l_min > 0.0:
+        return math.inf
+    return math.sqrt(l_max / l_min)
+
+
 def jacobian_condition_number(J_s_hat) -> float:
-    """2-norm condition number of J_s hat; ``inf`` when it is singular or not finite."""
+    """2-norm condition number of J_s hat; ``inf`` when it is singular or not finite.
+
+    A 3x3 J_s hat (the servoed three joints) in closed form (:func:`_condition_number_3x3`,
+    the same value as the SVD's to round-off); any other shape by the SVD."""
     J = np.asarray(J_s_hat, dtype=float)
+    if J.size == 9:
+        values = J.reshape(9).tolist()
+        if not math.isfinite(math.fsum(values)):  # NaN or inf in any entry
+            return math.inf
+        C = _cofactors(*values)
+        return _condition_number_3x3(values, C, values[0] * C[0] + values[1] * C[1]
+                                     + values[2] * C[2])
     if not np.all(np.isfinite(J)):
         return float("inf")
     singular_values = np.linalg.svd(J, compute_uv=False)
@@ -158,20 +210,28 @@ def jacobian_condition_number(J_s_hat) -> float:
 
 
 def _solve_checked(J_s_hat, rhs, cond_limit) -> np.ndarray:
-    J = np.asarray(J_s_hat, dtype=float).reshape(3, 3)
+    """``J x = rhs`` for a 3x3 J by its adjugate (``x = adj(J) rhs / det J``, exact for a 3x3
+    up to round-off, cond(J) eps relative), after the condition check when ``cond_limit``
+    is given; :class:`IllConditionedJacobianError` when singular or not finite."""
+    values = np.asarray(J_s_hat, dtype=float).reshape(9).tolist()
+    b0, b1, b2 = np.asarray(rhs, dtype=float).reshape(3).tolist()
+    C = _cofactors(*values)
+    det = values[0] * C[0] + values[1] * C[1] + values[2] * C[2]
     if cond_limit is not None:
-        cond = jacobian_condition_number(J)
+        cond = (_condition_number_3x3(values, C, det) if math.isfinite(math.fsum(values))
+                else math.inf)
         if not cond <= cond_limit:
             raise IllConditionedJacobianError(
                 f"cond(J_s_hat) = {cond:.3g} exceeds the limit {cond_limit:.3g}"
             )
-    try:
-        x = np.linalg.solve(J, np.asarray(rhs, dtype=float))
-    except np.linalg.LinAlgError as err:
-        raise IllConditionedJacobianError(f"J_s_hat is singular: {err}") from err
-    if not np.all(np.isfinite(x)):
+    if det == 0.0 or not math.isfinite(det):
+        raise IllConditionedJacobianError(f"J_s_hat is singular (det = {det!r})")
+    x = ((C[0] * b0 + C[3] * b1 + C[6] * b2) / det,  # adj(J) = cof(J)^T
+         (C[1] * b0 + C[4] * b1 + C[7] * b2) / det,
+         (C[2] * b0 + C[5] * b1 + C[8] * b2) / det)
+    if not math.isfinite(x[0] + x[1] + x[2]):
         raise IllConditionedJacobianError("the solution of J_s_hat x = b is not finite")
-    return x
+    return np.array(x)
 
 
 def nominal_joint_velocity(J_s_hat, Xdot_sr, cond_limit=DEFAULT_COND_LIMIT) -> np.ndarray:
