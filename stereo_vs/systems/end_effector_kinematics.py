@@ -15,9 +15,27 @@ from pydrake.common.value import AbstractValue
 from pydrake.multibody.tree import JacobianWrtVariable
 from pydrake.systems.framework import LeafSystem, ValueProducer
 
-# Size of the configuration step of the directional difference in Jqdot_BP [rad]:
-# step = DIRECTIONAL_STEP_RAD along qdot/|qdot|, i.e. eps = DIRECTIONAL_STEP_RAD / |qdot|.
-DIRECTIONAL_STEP_RAD = 1e-5
+_ONE_DOF_JOINTS = ("revolute", "prismatic")
+
+
+def _inboard_chain(plant, body) -> list[int]:
+    """Velocity indices of the joints from the world to ``body``, root first; ValueError
+    unless every moving joint on that path is revolute or prismatic (welds are skipped)."""
+    inboard = {}
+    for index in plant.GetJointIndices():
+        joint = plant.get_joint(index)
+        inboard[joint.child_body().index()] = joint
+    chain = []
+    world = plant.world_body().index()
+    while body.index() != world:
+        joint = inboard[body.index()]
+        if joint.num_velocities() > 0:
+            if joint.type_name() not in _ONE_DOF_JOINTS:
+                raise ValueError(f"EndEffectorKinematics needs revolute or prismatic joints; "
+                                 f"{joint.name()} is {joint.type_name()}")
+            chain.append(joint.velocity_start())
+        body = joint.parent_body()
+    return chain[::-1]
 
 
 class MarkerKinematics:
@@ -44,37 +62,56 @@ class MarkerKinematics:
         self.point_P_in_B = (frame_E, self._p_EP, self._frame_B, self._frame_B)
         self.plant_context = plant.CreateDefaultContext()  # scratch only
         self.size = 6 + 6 * indices.size
-
-    def _J_full(self) -> np.ndarray:
-        """Translational Jacobian of P in B w.r.t. v at the scratch context's q (3 x nv)."""
-        return self.plant.CalcJacobianTranslationalVelocity(
-            self.plant_context, JacobianWrtVariable.kV, *self.point_P_in_B
-        )
+        # The joints from B to E, root first, up to the last servoed one on the path (the
+        # rate of a servoed column needs its ancestors'); servoed joints off the path have
+        # zero columns, and zero rates.
+        chain = _inboard_chain(plant, frame_E.body())
+        on_path = [chain.index(k) for k in indices.tolist() if k in chain]
+        self._chain = chain[:max(on_path) + 1] if on_path else []
+        self._servoed_set = set(indices.tolist())
 
     def evaluate(self, q, v) -> np.ndarray:
-        self.plant.SetPositions(self.plant_context, q)
-        p_BP = self.plant.CalcPointsPositions(
-            self.plant_context, self._frame_E, self._p_EP, self._frame_B
-        ).reshape(3)
-        J_full = self._J_full()
-        v_BP = J_full @ v
-        Jq_BP = J_full[:, self.servoed]
-        Jqdot_BP = self._directional_rate(q, v)  # moves the scratch q: last
-        return np.concatenate([p_BP, v_BP, Jq_BP.reshape(-1), Jqdot_BP.reshape(-1)])
+        plant, context = self.plant, self.plant_context
+        plant.SetPositions(context, q)
+        p_BP = plant.CalcPointsPositions(context, self._frame_E, self._p_EP, self._frame_B)
+        J = plant.CalcJacobianSpatialVelocity(context, JacobianWrtVariable.kV,
+                                              *self.point_P_in_B)  # [w; v] rows, 6 x nv
+        # Plain floats from here (numpy's per-call overhead dominates at this size).
+        columns = J.T.tolist()  # per joint velocity: [w (3), J_k (3)]
+        rates = np.asarray(v, dtype=float).tolist()
+        v_BP = [0.0, 0.0, 0.0]
+        for column, r in zip(columns, rates, strict=True):
+            v_BP[0] += column[3] * r
+            v_BP[1] += column[4] * r
+            v_BP[2] += column[5] * r
+        out = p_BP.reshape(3).tolist() + v_BP
+        servoed = self.servoed.tolist()
+        for row in (3, 4, 5):
+            out += [columns[k][row] for k in servoed]
+        return np.array(out + self._rate(columns, rates, v_BP))
 
-    def _directional_rate(self, q, v) -> np.ndarray:
-        """d/dt Jq_BP by the central directional difference; the scratch context must hold
-        q on entry and holds a perturbed q on return."""
-        qdot = self.plant.MapVelocityToQDot(self.plant_context, v)
-        speed = float(np.linalg.norm(qdot))
-        if speed == 0.0:
-            return np.zeros((3, self.servoed.size))
-        eps = DIRECTIONAL_STEP_RAD / speed
-        self.plant.SetPositions(self.plant_context, q + eps * qdot)
-        J_plus = self._J_full()[:, self.servoed]
-        self.plant.SetPositions(self.plant_context, q - eps * qdot)
-        J_minus = self._J_full()[:, self.servoed]
-        return (J_plus - J_minus) / (2.0 * eps)
+    def _rate(self, columns, rates, v_BP) -> list:
+        """d/dt Jq_BP along the motion (row-major floats), in closed form for a chain of
+        revolute and prismatic joints: column i (joint axis w_i, translational column J_i;
+        w_i = 0 for a prismatic joint) moves as ``d/dt J_i = omega_i x J_i + w_i x (v_BP -
+        sum_{k<i} J_k qdot_k)`` with ``omega_i = sum_{k<i} w_k qdot_k`` the angular velocity
+        of joint i's parent (k < i: the joints between B and joint i). ``columns``: the
+        spatial Jacobian's columns ``[w, J_k]``; ``rates``: v."""
+        found = {}
+        ox = oy = oz = 0.0  # omega of the next joint's parent body [rad/s]
+        sx, sy, sz = v_BP  # v_BP minus the ancestors' J_k qdot_k [m/s]
+        for k in self._chain:
+            wx, wy, wz, jx, jy, jz = columns[k]
+            if k in self._servoed_set:
+                found[k] = (oy * jz - oz * jy + wy * sz - wz * sy,
+                            oz * jx - ox * jz + wz * sx - wx * sz,
+                            ox * jy - oy * jx + wx * sy - wy * sx)
+            r = rates[k]
+            ox, oy, oz = ox + wx * r, oy + wy * r, oz + wz * r
+            sx, sy, sz = sx - jx * r, sy - jy * r, sz - jz * r
+        zero = (0.0, 0.0, 0.0)
+        by_column = [found.get(k, zero) for k in self.servoed.tolist()]
+        return [c[row] for row in range(3) for c in by_column]
 
 
 class EndEffectorKinematics(LeafSystem):
@@ -97,12 +134,11 @@ class EndEffectorKinematics(LeafSystem):
     Outputs, with B the plant's world frame and n the number of servoed velocities:
     ``p_BP`` (3) [m]; ``v_BP`` (3) [m/s] ``= J_full v``; ``Jq_BP`` (3 n, row-major) [m/rad],
     the columns of the translational Jacobian (w.r.t. v) for ``servoed_joint_velocity_indices``;
-    ``Jqdot_BP`` (3 n) [m/(rad s)], d/dt Jq_BP along the current motion, by the central
-    directional difference ``[Jq(q + eps qdot) - Jq(q - eps qdot)] / (2 eps)`` with
-    ``qdot = N(q) v`` and ``eps = DIRECTIONAL_STEP_RAD / |qdot|`` (a 1e-5 rad step: truncation
-    ~ step^2 |qdot| |d3 J/dq3| / 6, rounding ~ 1e-16 |J| |qdot| / step, both ~1e-10 relative);
-    exactly zero when ``qdot = 0`` (the perturbed q is not re-normalised: meant for arms of
-    revolute/prismatic joints, not quaternion floating bases); ``Jqdot_v_BP`` (3) [m/s^2],
+    ``Jqdot_BP`` (3 n) [m/(rad s)], d/dt Jq_BP along the current motion, in closed form from
+    Drake's spatial Jacobian of P (``MarkerKinematics._rate``: for joint i,
+    ``omega_i x J_i + w_i x (v_BP - sum_{k<i} J_k qdot_k)``, exact up to round-off), exactly
+    zero when ``v = 0``; the joints between B and E must be revolute or prismatic (welds are
+    fine; ValueError otherwise); ``Jqdot_v_BP`` (3) [m/s^2],
     Drake's bias acceleration ``Jdot_full v`` of P (``CalcBiasTranslationalAcceleration``),
     which equals ``Jqdot_BP @ v[servoed]`` when only the servoed joints move.
 
@@ -122,7 +158,7 @@ class EndEffectorKinematics(LeafSystem):
         q = {self.input_port_ticket(self._q.get_index())}
         qv = q | {self.input_port_ticket(self._v.get_index())}
         # p_BP, v_BP, Jq_BP and Jqdot_BP share one scratch-context evaluation per change of
-        # (q, v): one SetPositions, one Jacobian at q and two at q +- eps qdot.
+        # (q, v): one SetPositions, the point's position and its spatial Jacobian.
         self._kinematics = self.DeclareCacheEntry(
             "[p_BP, v_BP, Jq_BP, Jqdot_BP]",
             ValueProducer(
