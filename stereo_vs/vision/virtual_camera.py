@@ -73,6 +73,17 @@ def _require_plausible(points: np.ndarray, name: str) -> None:
 
 def reorient(R_VCl, p_Cl) -> np.ndarray:
     """Eq. (2): ``X_V = R_VCl X_Cl`` [m], batched."""
+    if type(p_Cl) is np.ndarray and p_Cl.shape == (3,) and type(R_VCl) is np.ndarray:
+        # One point (the 1 kHz case), in plain floats: numpy's per-call overhead dominates.
+        x, y, z = p_Cl.tolist()
+        if not (abs(x) <= MAX_COORDINATE_M and abs(y) <= MAX_COORDINATE_M
+                and abs(z) <= MAX_COORDINATE_M):  # False for NaN too
+            raise ValueError(f"p_Cl must be finite and within {MAX_COORDINATE_M:g} m")
+        (a, b, c), (d, e, f), (g, h, i) = R_VCl.tolist()
+        if not math.isfinite(a + b + c + d + e + f + g + h + i):
+            raise ValueError("reorient: R_VCl must be finite")
+        return np.array([a * x + b * y + c * z, d * x + e * y + f * z,
+                         g * x + h * y + i * z])  # eq. 2
     R_VCl = np.asarray(R_VCl, dtype=float)
     points, single = as_point_batch(p_Cl, 3, "p_Cl")
     _require_plausible(points, "p_Cl")
@@ -94,6 +105,14 @@ def virtual_depths(camera: VirtualCamera, X_V) -> np.ndarray:
 def _coordinates(points_or_point, name: str = "X_V"):
     """``(single, x, y, z)``: Python floats for a single point (numpy's per-call overhead
     dominates 1 kHz callbacks), (N,) arrays for a batch. The formulas below accept either."""
+    if type(points_or_point) is np.ndarray and points_or_point.shape == (3,):
+        x, y, z = points_or_point.tolist()  # one point: floats, checked without numpy
+        if not (math.isfinite(x) and math.isfinite(y) and math.isfinite(z)):
+            raise ValueError(f"{name} must be finite")
+        if not (abs(x) <= MAX_COORDINATE_M and abs(y) <= MAX_COORDINATE_M
+                and abs(z) <= MAX_COORDINATE_M):
+            raise ValueError(f"{name} must be finite and within {MAX_COORDINATE_M:g}")
+        return True, x, y, z
     points, single = as_point_batch(points_or_point, 3, name)
     if single:
         x, y, z = points[0].tolist()
@@ -168,7 +187,18 @@ def _J_v_entries(camera: VirtualCamera, x, y, z, d1, d2) -> tuple:
 
 def J_alpha(camera: VirtualCamera, X_V) -> np.ndarray:
     """Eq. (9): ``J_alpha = R_alpha J_v`` with ``R_alpha = diag(fb)`` [px/m]."""
-    return camera.fb * J_v(camera, X_V)
+    return _J_alpha(camera, _checked(camera, X_V))
+
+
+def _J_alpha(camera: VirtualCamera, checked) -> np.ndarray:
+    """:func:`J_alpha` at a point already checked by :func:`_checked` (one point: the
+    products ``fb J_v`` in floats, the same numbers)."""
+    if checked[0]:
+        fb = camera.fb
+        j00, j01, j10, j11, j20, j22 = _J_v_entries(camera, *checked[1:])
+        return np.array([[fb * j00, fb * j01, 0.0], [fb * j10, fb * j11, 0.0],
+                         [fb * j20, 0.0, fb * j22]])  # eq. 9
+    return camera.fb * _J_v(camera, *checked)  # eq. 9
 
 
 def rotation_VB(camera: VirtualCamera, R_ClB) -> np.ndarray:
@@ -246,7 +276,7 @@ def visual_motion(camera: VirtualCamera, X_V, Xdot_V, Xddot_V):
     _require_rates(Xdot_V, Xddot_V)
     Xdot_V = np.asarray(Xdot_V, dtype=float)
     checked = _checked(camera, X_V)
-    J = camera.fb * _J_v(camera, *checked)  # J_alpha, eq. 9
+    J = _J_alpha(camera, checked)  # eq. 9
     return (
         _virtual_project(camera, *checked),  # eq. 8
         J @ Xdot_V,  # eq. 9
@@ -272,7 +302,7 @@ def visual_jacobians(camera: VirtualCamera, X_V, Xdot_V, R_VB, J_q, Jdot_q):
     it with :func:`rotation_VB`), ``J_q`` and ``Jdot_q`` must be 3 x n float arrays.
     """
     checked = _checked(camera, X_V)  # once for both
-    J_img_value = (camera.fb * _J_v(camera, *checked)) @ R_VB  # eq. 12
+    J_img_value = _J_alpha(camera, checked) @ R_VB  # eq. 12
     J_s_value = J_img_value @ J_q  # eq. 13
     Jdot_s = camera.fb * (_J_v_dot(camera, checked, Xdot_V) @ R_VB @ J_q) + J_img_value @ Jdot_q
     return J_img_value, J_s_value, Jdot_s  # d/dt eq. 13, R_ClB held constant
