@@ -88,9 +88,6 @@ class PinholeStereoCameras(StereoCameraSource):
         self._capture_index = self.DeclareDiscreteState(1)
         self._declare_exposure_events()
 
-    def get_p_W_input_port(self, marker: str):
-        return self._p_W_ports[self._markers.index(marker)]
-
     def _capture(self, context) -> list[np.ndarray]:
         """One exposure of every marker: a list of measurement vectors."""
         t = context.get_time()
