@@ -54,6 +54,8 @@ _EYE9 = np.eye(STATE_SIZE)
 _EYE9.setflags(write=False)
 _A_ROWS, _A_COLS = np.nonzero(_A)
 _A2_ROWS, _A2_COLS = np.nonzero(_A2)
+# Up to this many slots after a capture time are re-predicted one by one (a batch beyond).
+_FEW_SLOTS = 4
 
 
 def transition(dt) -> np.ndarray:
@@ -241,13 +243,32 @@ def pinhole_projection_and_jacobian(K, R_CCl, p_CCl, p_Cl) -> tuple[np.ndarray, 
     Section II-B), ``d pixel / d p_Cl = [I / q2, -q[:2] / q2^2] K R_CCl`` [px/m].
     Returns ``(pixel (2,), jacobian (2, 3), depth z_C [m])``.
     """
-    p_C = R_CCl @ p_Cl + p_CCl
-    q = K @ p_C
-    q0, q1, z = q.tolist()
-    pixel = q[:2] / z
-    z2 = z**2  # Python float pow: the same libm pow as the numpy float z**2 it replaces
-    d_pixel_d_q = np.array([[1.0 / z, 0.0, -q0 / z2], [0.0, 1.0 / z, -q1 / z2]])
-    return pixel, d_pixel_d_q @ K @ R_CCl, float(p_C[2])
+    return _projection_rows(_projection_constants(K, R_CCl, p_CCl),
+                            *np.asarray(p_Cl, dtype=float).tolist())
+
+
+def _projection_constants(K, R_CCl, p_CCl) -> tuple:
+    """``(K R_CCl, K p_CCl, R_CCl[2], p_CCl[2])`` as float lists: what the projection of any
+    point needs (formed once per camera by :func:`_camera_poses`)."""
+    K, R, t = (np.asarray(a, dtype=float) for a in (K, R_CCl, p_CCl))
+    return (K @ R).tolist(), (K @ t).tolist(), R[2].tolist(), float(t[2])
+
+
+def _projection_rows(constants, x: float, y: float, z: float):
+    """:func:`pinhole_projection_and_jacobian` from :func:`_projection_constants`, in plain
+    floats: ``q = (K R) p + K t``; the Jacobian rows are ``((K R)_r - pixel_r (K R)_2) / q2``
+    (the product ``[I / q2, -q[:2] / q2^2] K R`` written out)."""
+    M, Kt, R2, t2 = constants
+    m0, m1, m2 = M
+    q0 = m0[0] * x + m0[1] * y + m0[2] * z + Kt[0]
+    q1 = m1[0] * x + m1[1] * y + m1[2] * z + Kt[1]
+    q2 = m2[0] * x + m2[1] * y + m2[2] * z + Kt[2]
+    u, v = q0 / q2, q1 / q2
+    jacobian = np.array([[(m0[0] - u * m2[0]) / q2, (m0[1] - u * m2[1]) / q2,
+                          (m0[2] - u * m2[2]) / q2],
+                         [(m1[0] - v * m2[0]) / q2, (m1[1] - v * m2[1]) / q2,
+                          (m1[2] - v * m2[2]) / q2]])
+    return np.array([u, v]), jacobian, R2[0] * x + R2[1] * y + R2[2] * z + t2
 
 
 def measurement_function(
@@ -258,23 +279,25 @@ def measurement_function(
     ``cameras_used`` is ``(left, right)`` booleans. Returns ``(z_pred (2m,) [px],
     H (2m, 9) [px/m], depths (m,) [m])`` with m the number of cameras used, left first.
     """
-    used = [pose for pose, on in zip(_camera_poses(rig), cameras_used, strict=True) if on]
+    used = [c for c, on in zip(_projection_constants_of(rig), cameras_used, strict=True) if on]
     if not used:
         raise ValueError("measurement_function: no camera used")
-    p = np.asarray(x, dtype=float)[POSITION]
-    if len(used) == 1:  # one camera: its rows as they come
-        pixel, jacobian, depth = pinhole_projection_and_jacobian(*used[0], p)
-        H = np.zeros((2, STATE_SIZE))
-        H[:, POSITION] = jacobian
-        return pixel, H, np.array([depth])
-    z_pred = np.empty(2 * len(used))
-    H = np.zeros((2 * len(used), STATE_SIZE))
-    depths = np.empty(len(used))
-    for k, (K, R, t) in enumerate(used):
+    p = np.asarray(x, dtype=float)[POSITION].tolist()
+    m = len(used)
+    z_pred = np.empty(2 * m)
+    H = np.zeros((2 * m, STATE_SIZE))
+    depths = np.empty(m)
+    for k, constants in enumerate(used):
         z_pred[2 * k : 2 * k + 2], H[2 * k : 2 * k + 2, POSITION], depths[k] = (
-            pinhole_projection_and_jacobian(K, R, t, p)
+            _projection_rows(constants, *p)
         )
     return z_pred, H, depths
+
+
+@functools.lru_cache(maxsize=32)
+def _projection_constants_of(rig: StereoRig) -> tuple:
+    """:func:`_projection_constants` of the left and the right camera of ``rig``."""
+    return tuple(_projection_constants(*pose) for pose in _camera_poses(rig))
 
 
 @functools.lru_cache(maxsize=64)
@@ -344,12 +367,27 @@ def update(
     innovation = z - z_pred
     HP = H @ P
     S = symmetrise(HP @ H.T + R)
-    S_inv_nu = np.linalg.solve(S, innovation)
-    nis = float(innovation @ S_inv_nu)
+    S_inv = _inverse_spd(S)  # one inversion serves the gate and the gain
+    nis = float(innovation @ (S_inv @ innovation))
     if not nis <= chi_square_quantile(gate_probability, z.size):
         return EkfUpdate(x, P, innovation, nis, False)
-    x_new, P_new = _joseph(x, P, H, HP, innovation, R, S)
+    x_new, P_new = _joseph(x, P, H, HP, innovation, R, S, S_inv)
     return EkfUpdate(x_new, P_new, innovation, nis, True)
+
+
+def _inverse_spd(S: np.ndarray) -> np.ndarray:
+    """``S^-1`` of the innovation covariance (2x2 in closed form, else numpy's inverse);
+    a non-finite or singular S gives a non-finite inverse (NaN NIS: the gate refuses it)."""
+    if S.shape == (2, 2):
+        (a, b), (c, d) = S.tolist()
+        det = a * d - b * c
+        if det == 0.0:
+            return np.full((2, 2), math.nan)
+        return np.array([[d / det, -b / det], [-c / det, a / det]])
+    try:
+        return np.linalg.inv(S)
+    except np.linalg.LinAlgError:
+        return np.full(S.shape, math.nan)
 
 
 @functools.lru_cache(maxsize=8)
@@ -369,9 +407,11 @@ def joseph_update(x, P, H, innovation, R, S=None) -> tuple[np.ndarray, np.ndarra
     return _joseph(x, P, H, HP, innovation, R, S)
 
 
-def _joseph(x, P, H, HP, innovation, R, S) -> tuple[np.ndarray, np.ndarray]:
-    """:func:`joseph_update` with ``HP = H @ P`` already formed."""
-    gain = np.linalg.solve(S, HP).T  # S and P symmetric
+def _joseph(x, P, H, HP, innovation, R, S, S_inv=None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`joseph_update` with ``HP = H @ P`` (and perhaps ``S^-1``) already formed."""
+    if S_inv is None:
+        S_inv = _inverse_spd(S)
+    gain = (S_inv @ HP).T  # K = P H^T S^-1 = (S^-1 H P)^T: S and P symmetric
     I_KH = _EYE9 - gain @ H
     return x + gain @ innovation, symmetrise(I_KH @ P @ I_KH.T + gain @ R @ gain.T)
 
@@ -484,11 +524,16 @@ def apply_at_capture_time(
     if not np.any(before):
         return DelayedUpdate(history, None)
     base = int(np.flatnonzero(before)[np.argmax(times[before])])
-    tau = max(capture_time - times[base], 0.0)
-    F = transition(tau)
-    x_c = F @ history.x[base]  # the mean moves with v and a in both models
+    tau = max(float(capture_time - times[base]), 0.0)
+    if tau == 0.0:  # F = I and Q = 0 exactly: the products would return their inputs
+        x_c = history.x[base].copy()
+    else:
+        F = transition(tau)
+        x_c = F @ history.x[base]  # the mean moves with v and a in both models
     if encoders:
         P_c = symmetrise(_encoder_covariance(encoders, history.P[base], tau))
+    elif tau == 0.0:
+        P_c = symmetrise(history.P[base])
     else:
         P_c = symmetrise(F @ history.P[base] @ F.T + process_noise(tau, q_jerk))
     result = update(x_c, P_c, z, cameras_used, rig, R_px, gate_probability)
@@ -497,16 +542,20 @@ def apply_at_capture_time(
     later = filled & (times >= capture_time)  # includes the base slot when tau = 0
     new_x, new_P = history.x.copy(), history.P.copy()
     slots = np.flatnonzero(later)
-    if slots.size == 1:  # no latency: only the newest slot (2-D products, the same numbers)
-        j = slots[0]
-        dt_j = float(times[j] - capture_time)
-        if encoders:
-            new_x[j] += encoders.transition(dt_j) @ (result.x - x_c)
-            new_P[j] = symmetrise(_encoder_covariance(encoders, result.P, dt_j))
-        else:
-            F_j = transition(dt_j)
-            new_x[j] += F_j @ (result.x - x_c)
-            new_P[j] = symmetrise(F_j @ result.P @ F_j.T + process_noise(dt_j, q_jerk))
+    if slots.size <= _FEW_SLOTS:  # a short latency: slot by slot (2-D products, the same
+        correction = result.x - x_c  # numbers as the batch's, without its overhead)
+        for j in slots.tolist():
+            dt_j = float(times[j] - capture_time)
+            if encoders:
+                new_x[j] += encoders.transition(dt_j) @ correction
+                new_P[j] = symmetrise(_encoder_covariance(encoders, result.P, dt_j))
+            elif dt_j == 0.0:  # F = I, Q = 0 exactly (the slot at the capture time)
+                new_x[j] += correction
+                new_P[j] = symmetrise(result.P)
+            else:
+                F_j = transition(dt_j)
+                new_x[j] += F_j @ correction
+                new_P[j] = symmetrise(F_j @ result.P @ F_j.T + process_noise(dt_j, q_jerk))
         return DelayedUpdate(History(times.copy(), new_x, new_P), result)
     dt = times[later] - capture_time
     if encoders:
