@@ -10,9 +10,10 @@ time twice:
   the fused controller's ``_tick`` and ``_kabsch_update``, their helpers) is wrapped like
   ``camera_chain.ExclusiveTimer`` (exclusive time: nested upstream callbacks reached through
   ``Eval`` are subtracted) but with CPU time, reported per system name as microseconds per
-  1 ms tick and calls per tick. Whatever is not in a Python callback (plant, SceneGraph,
-  Drake's framework, callbacks named otherwise) is ``other_us_per_tick`` (timed CPU time per
-  tick minus the callbacks).
+  1 ms tick and calls per tick (less the timer's own cost per call, measured first: reading
+  the thread clock is a system call, ~5 us on this machine). Whatever is not in a Python
+  callback (plant, SceneGraph, Drake's framework) is ``other_us_per_tick`` (timed CPU time
+  per tick minus the callbacks).
 
 With ``--baseline DIR`` (another checkout's root, e.g. the main branch), the ``plain`` run is
 repeated ``--repeats`` times alternately for this checkout and for DIR, each in a fresh
@@ -76,6 +77,25 @@ class PerSystemTimer(ExclusiveTimer):
     """ExclusiveTimer keyed by the system's name (``self.get_name()``), not the method, and
     counting CPU time of this thread (``time.thread_time_ns``): on a shared machine the
     wall clock also counts the time other processes hold the core."""
+
+    def overhead_ns(self) -> float:
+        """CPU time [ns] one wrapped call adds (two readings of the thread clock, a system
+        call here, and the bookkeeping), measured on an empty method: subtracted per call."""
+        class Probe:
+            def get_name(self):
+                return "probe"
+
+        saved = self.samples.pop("probe", None)
+        empty = self.wrap("probe", lambda system: None)
+        probe, calls = Probe(), 2000
+        start = time.thread_time_ns()
+        for _ in range(calls):
+            empty(probe)
+        elapsed = time.thread_time_ns() - start
+        self.samples.pop("probe")
+        if saved is not None:
+            self.samples["probe"] = saved
+        return elapsed / calls
 
     def wrap(self, name, function):
         def timed(system, *args, **kwargs):
@@ -192,6 +212,7 @@ def main():
           " 1 ms tick")
 
     timer = PerSystemTimer()
+    overhead_ns = timer.overhead_ns()
     originals = install(timer)
     try:
         timed = run(args.scenario, args.seconds)
@@ -199,7 +220,7 @@ def main():
         restore(originals)
     per_system = {}
     for name, samples in sorted(timer.samples.items(), key=lambda kv: -sum(kv[1])):
-        ns = np.asarray(samples, float)
+        ns = np.asarray(samples, float) - overhead_ns  # the timer's own cost per call
         per_system[name] = {
             "us_per_tick": float(ns.sum() / 1e3 / ticks),
             "calls_per_tick": float(ns.size / ticks),
@@ -225,6 +246,7 @@ def main():
             "callbacks_us_per_tick": callbacks_us,
             "other_us_per_tick": timed_us - callbacks_us,
             "callbacks_per_tick": sum(v["calls_per_tick"] for v in per_system.values()),
+            "timer_overhead_us_per_call_subtracted": overhead_ns / 1e3,
             "per_system": per_system,
         },
     }

@@ -75,7 +75,10 @@ def replay(controller, inputs: dict, period_s: float, outputs=(TORQUE,)):
     for k in range(ticks):
         for name, port in ports.items():
             port.FixValue(context, inputs[name][k])
-        start, start_cpu = time.perf_counter_ns(), time.thread_time_ns()
+        # The wall clock inside the CPU clock: reading the thread's CPU time is a system
+        # call (~5 us here), which the wall-clock interval must not contain.
+        start_cpu = time.thread_time_ns()
+        start = time.perf_counter_ns()
         simulator.AdvanceTo((k + 1) * period_s)
         wall_ns[k] = time.perf_counter_ns() - start
         cpu_ns[k] = time.thread_time_ns() - start_cpu
