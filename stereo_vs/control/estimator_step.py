@@ -133,7 +133,9 @@ def history_views(p: EstimatorParams, flat: np.ndarray) -> ekf.History:
 def checked_encoders(p_B, v_B, R_ClB):
     """(p_B, v_B, R_ClB 3x3) or None when an input is not finite."""
     R_ClB = np.asarray(R_ClB).reshape(3, 3)
-    finite = np.isfinite(p_B).all() and np.isfinite(v_B).all() and np.isfinite(R_ClB).all()
+    # One sum each: NaN or inf in any entry makes it non-finite (the entries are bounded
+    # positions, velocities and a rotation: a finite sum cannot overflow).
+    finite = math.isfinite(p_B.sum() + v_B.sum() + R_ClB.sum())
     return (p_B, v_B, R_ClB) if finite else None
 
 
@@ -165,18 +167,24 @@ def _predict_to(p, now, meta, history, encoders):
     if dt < 0.0:  # the time went backwards: the history means nothing now
         _lose_lock(meta, history)
         return
+    head = (head + 1) % p.slots  # the slot the prediction goes to (never the one it reads)
     if encoders is not None and meta[_HAVE_ENCODERS] and dt > 0.0:
         p_B, v_B, R_ClB = encoders
-        x, P = ekf.predict_with_encoders(
+        history.x[head], history.P[head] = ekf.predict_with_encoders(
             x, P, dt, R_ClB @ (p_B - meta[_P_B_PREVIOUS]), R_ClB @ v_B,
             R_ClB @ (v_B - meta[_V_B_PREVIOUS]) / dt, p.encoder_model,
         )
-    elif abs(dt - p.period_s) < 1e-12:
-        x, P = p.F @ x, ekf.symmetrise(p.F @ P @ p.F_T + p.Q)
+    elif abs(dt - p.period_s) < 1e-12:  # F x, (F P F^T + Q) symmetrised, into the slot
+        x_next, P_next = history.x[head], history.P[head]
+        np.matmul(p.F, x, out=x_next)
+        np.matmul(p.F @ P, p.F_T, out=P_next)
+        P_next += p.Q
+        P_next += P_next.T  # numpy reads the transposed operand before writing: A + A^T
+        P_next *= 0.5  # = ekf.symmetrise, the same numbers
     else:
-        x, P = ekf.predict(x, P, dt, p.q_jerk)
-    head = (head + 1) % p.slots
-    history.times[head], history.x[head], history.P[head] = now, x, P
+        history.x[head], history.P[head] = ekf.predict(x, P, dt, p.q_jerk)
+    x, P = history.x[head], history.P[head]
+    history.times[head] = now
     meta[_HEAD] = head
     if not math.isfinite(x.sum() + P.sum()):  # any NaN or inf propagates into the sum
         _lose_lock(meta, history)
