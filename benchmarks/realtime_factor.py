@@ -13,7 +13,7 @@ time twice:
   1 ms tick and calls per tick (less the timer's own cost per call, measured first: reading
   the thread clock is a system call, ~5 us on this machine). Whatever is not in a Python
   callback (plant, SceneGraph, Drake's framework) is ``other_us_per_tick`` (timed CPU time
-  per tick minus the callbacks).
+  per tick minus the callbacks and the timers' own cost).
 
 With ``--baseline DIR`` (another checkout's root, e.g. the main branch), the ``plain`` run is
 repeated ``--repeats`` times alternately for this checkout and for DIR, each in a fresh
@@ -227,10 +227,13 @@ def main():
             "median_us_per_call": float(np.median(ns) / 1e3),
         }
     callbacks_us = sum(v["us_per_tick"] for v in per_system.values())
-    timed_us = timed["cpu_us_per_tick"]
+    # The timers' own cost, taken out of the callbacks above, is not "other" either.
+    timer_us = overhead_ns / 1e3 * sum(len(v) for v in timer.samples.values()) / ticks
+    timed_us = timed["cpu_us_per_tick"] - timer_us
     for name, v in per_system.items():
         print(f"  {name:32s} {v['us_per_tick']:7.1f} us/tick  {v['calls_per_tick']:5.2f} calls")
-    print(f"  callbacks {callbacks_us:.0f} us/tick, rest {timed_us - callbacks_us:.0f} us/tick")
+    print(f"  callbacks {callbacks_us:.0f} us/tick, rest {timed_us - callbacks_us:.0f} us/tick"
+          f" (timers' own {timer_us:.0f} us/tick left out)")
 
     report = {
         "benchmark": "realtime_factor",
@@ -242,7 +245,8 @@ def main():
         "target_realtime_factor": TARGET_RTF,
         "plain": plain,
         "timed": {
-            "cpu_us_per_tick": timed_us,
+            "cpu_us_per_tick": timed_us,  # less the timers' own cost
+            "timer_overhead_us_per_tick": timer_us,
             "callbacks_us_per_tick": callbacks_us,
             "other_us_per_tick": timed_us - callbacks_us,
             "callbacks_per_tick": sum(v["calls_per_tick"] for v in per_system.values()),
