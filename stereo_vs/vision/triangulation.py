@@ -166,21 +166,22 @@ def _triangulate_one(rig: StereoRig, P_l, P_r, uv_l, uv_r, max_reprojection_erro
         return refused
     x1, y1 = ideal_l.tolist()
     x2, y2 = ideal_r.tolist()
+    (l0, l1, l2), (r0, r1, r2) = P_l.tolist(), P_r.tolist()  # rows of the 3x4 matrices
     A = np.array([
-        x1 * P_l[2] - P_l[0],  # eq. (1) row 1: x1 p3j^l - p1j^l
-        y1 * P_l[2] - P_l[1],  # eq. (1) row 2: y1 p3j^l - p2j^l
-        x2 * P_r[2] - P_r[0],  # eq. (1) row 3: x2 p3j^r - p1j^r
-        y2 * P_r[2] - P_r[1],  # eq. (1) row 4, corrected: y2 p3j^r - p2j^r
+        [x1 * c - a for a, c in zip(l0, l2, strict=True)],  # eq. (1) row 1: x1 p3j^l - p1j^l
+        [y1 * c - b for b, c in zip(l1, l2, strict=True)],  # eq. (1) row 2: y1 p3j^l - p2j^l
+        [x2 * c - a for a, c in zip(r0, r2, strict=True)],  # eq. (1) row 3: x2 p3j^r - p1j^r
+        [y2 * c - b for b, c in zip(r1, r2, strict=True)],  # row 4, corrected: y2 p3j^r - p2j^r
     ])
-    X = np.linalg.svd(A)[2][-1]  # _solve_homogeneous
-    w = float(X[3])
+    X0, X1, X2, w = np.linalg.svd(A)[2][-1].tolist()  # _solve_homogeneous
     if abs(w) < HOMOGENEOUS_W_TOL:
         return refused
-    point = X[:3] / w
+    x, y, z = X0 / w, X1 / w, X2 / w
+    point = np.array([x, y, z])
     error = _reprojection_error_one(P_l, P_r, point, ideal_l, ideal_r)
-    z_right = float(point @ rig.R_CrCl[2] + rig.p_CrCl[2])
-    if not (point[2] > MIN_DEPTH_M and z_right > MIN_DEPTH_M
-            and error <= max_reprojection_error_px):
+    (g0, g1, g2), t2 = rig.R_CrCl[2].tolist(), float(rig.p_CrCl[2])
+    z_right = g0 * x + g1 * y + g2 * z + t2
+    if not (z > MIN_DEPTH_M and z_right > MIN_DEPTH_M and error <= max_reprojection_error_px):
         return Triangulation(np.zeros(3), error, np.False_)
     return Triangulation(point, error, np.True_)
 
