@@ -93,11 +93,12 @@ def kabsch_R_ClB(p_B, p_Cl, min_spread_m: float = 0.02) -> KabschResult:
     n = A.shape[0]
     if n < 3:
         return _refused(f"need at least 3 point pairs, got {n}")
-    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
-        return _refused("non-finite point data")
-    if not (np.all(np.abs(A) <= MAX_COORDINATE_M) and np.all(np.abs(B) <= MAX_COORDINATE_M)):
+    if not (np.abs(A).max() <= MAX_COORDINATE_M and np.abs(B).max() <= MAX_COORDINATE_M):
+        # False for NaN too; which of the two it is, only now (one reduction per set above)
+        if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B))):
+            return _refused("non-finite point data")
         return _refused(f"point data beyond {MAX_COORDINATE_M:g} m")  # would overflow M
-    mean_A, mean_B = A.mean(axis=0), B.mean(axis=0)
+    mean_A, mean_B = A.sum(axis=0) / n, B.sum(axis=0) / n  # = mean(axis=0), the same numbers
     a, b = A - mean_A, B - mean_B
     M = a.T @ b  # eq. 15: sum (A_i - C_A)(B_i - C_B)^T
     return _fit(n, mean_A, mean_B, M, float(np.sum(a * a) + np.sum(b * b)), min_spread_m)
