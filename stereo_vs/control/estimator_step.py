@@ -310,12 +310,13 @@ def _initialise(p, now, pixels, capture_time, meta, history, encoders) -> bool:
 
 
 def _write_outputs(p, now, meta, history, state):
-    since = meta[_LAST_ACCEPTED] if meta[_LAST_ACCEPTED] > ekf.EMPTY_SLOT_TIME else None
-    time_since = now - (since if since is not None else meta[_FIRST_TICK])
+    m = meta.tolist()  # the bookkeeping as floats (read only here)
+    since = m[_LAST_ACCEPTED] if m[_LAST_ACCEPTED] > ekf.EMPTY_SLOT_TIME else None
+    time_since = now - (since if since is not None else m[_FIRST_TICK])
     position_std, valid = 0.0, 0.0
     x = _ZEROS9
-    if meta[_INITIALISED]:
-        head = int(meta[_HEAD])
+    if m[_INITIALISED]:
+        head = int(m[_HEAD])
         x, P = history.x[head], history.P[head]
         position_std = math.sqrt(max(P[0, 0] + P[1, 1] + P[2, 2], 0.0))
         valid = float(time_since <= p.stale_after_s)
@@ -324,6 +325,6 @@ def _write_outputs(p, now, meta, history, state):
     state["a_Cl"][:] = x[ekf.ACCELERATION]
     # In STATUS_FIELDS order.
     state["estimate_status"][:] = (
-        valid, time_since, meta[_ACCEPTED], meta[_REJECTED], meta[_REINITIALISED],
-        position_std, meta[_DROPPED], meta[_LAST_NIS],
+        valid, time_since, m[_ACCEPTED], m[_REJECTED], m[_REINITIALISED],
+        position_std, m[_DROPPED], m[_LAST_NIS],
     )
