@@ -519,11 +519,12 @@ def apply_at_capture_time(
     Returns ``result = None`` (history unchanged) when no slot precedes the capture time.
     """
     times = history.times
-    filled = times > EMPTY_SLOT_TIME
-    before = filled & (times <= capture_time + 1e-12)
-    if not np.any(before):
+    # The latest filled slot at or before the capture time (the first of equal ones): empty
+    # slots hold EMPTY_SLOT_TIME, below any capture time, so a maximum there means none.
+    base = int(np.argmax(np.where(times <= capture_time + 1e-12, times, -math.inf)))
+    if not (times[base] > EMPTY_SLOT_TIME and times[base] <= capture_time + 1e-12):
         return DelayedUpdate(history, None)
-    base = int(np.flatnonzero(before)[np.argmax(times[before])])
+    filled = times > EMPTY_SLOT_TIME
     tau = max(float(capture_time - times[base]), 0.0)
     if tau == 0.0:  # F = I and Q = 0 exactly: the products would return their inputs
         x_c = history.x[base].copy()
