@@ -56,8 +56,9 @@ class FusedController(LeafSystem):
         - Theta_hat
         - constraint_status (constraints enabled only)
 
-    Inputs and outputs as the ``controller`` Diagram (``stereo_vs.controller``); every output
-    is a block of the state vector (evaluated once per change of the state). Two periodic
+    Inputs and outputs as the ``controller`` Diagram (``stereo_vs.controller``); the torque
+    is a state output port of its own group, every other output a block of the state vector
+    (evaluated once per change of the state, when a logger asks). Two periodic
     discrete updates on the same 1 ms grid (offset 0), both reading the pre-update Context
     like the Diagram's shells:
 
@@ -94,7 +95,8 @@ class FusedController(LeafSystem):
         self._ref = self._blocks({"x": rs.initial_state()})["x"]
         self._adapt = self._blocks(sv.adaptive_initial_state(e.adaptive))
         self._wrist = self._blocks(sv.wrist_initial_state())
-        self._torque = self._blocks(sv.torque_initial_state())
+        torque = sv.torque_initial_state()  # "tau" gets a group of its own (below)
+        self._torque = self._blocks({"torque_status": torque["torque_status"]})
         self._classical = (self._blocks(cs.initial_state()) if e.classical is not None
                            else None)
         diagnostics = {"X_s": np.zeros(3), "X_s_desired": np.zeros(3), "S_s_delta": np.zeros(3)}
@@ -104,6 +106,9 @@ class FusedController(LeafSystem):
         self._diag = self._blocks(diagnostics)
         self._xd = self.DeclareDiscreteState(np.concatenate(self._initial))
         del self._initial
+        # The command is its own group, a state output port: read every tick (by the plant
+        # or the hardware) without a Python callback.
+        self._tau = self.DeclareDiscreteState(torque["tau"])
 
         # Forward kinematics once per tick, shared by the two updates.
         self._kinematics = self.DeclareCacheEntry(
@@ -117,8 +122,8 @@ class FusedController(LeafSystem):
         self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._tick)
         self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
 
-        outputs = [("tx90.torque_commanded", self._torque["tau"]),
-                   ("X_s", self._diag["X_s"]), ("X_s_desired", self._diag["X_s_desired"]),
+        self.DeclareStateOutputPort("tx90.torque_commanded", self._tau)
+        outputs = [("X_s", self._diag["X_s"]), ("X_s_desired", self._diag["X_s_desired"]),
                    ("S_s_delta", self._diag["S_s_delta"]), ("mode", self._sup["mode"]),
                    ("R_ClB", self._orient["R_ClB"]),
                    ("orientation_status", self._orient["orientation_status"]),
@@ -273,6 +278,7 @@ class FusedController(LeafSystem):
         adaptive = self._views(new, self._adapt)
         wrist = self._views(new, self._wrist)
         torque = self._views(new, self._torque)
+        torque["tau"] = discrete_state.get_mutable_value(self._tau)
         x_ref = new[self._ref]
         # What other elements read of these, copied before their owners step.
         mode = sup["mode"].copy()
