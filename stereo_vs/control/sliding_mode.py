@@ -161,10 +161,11 @@ def _condition_number_3x3(J: tuple, C: tuple, det: float) -> float:
     cofactors ``C`` and determinant, in closed form (no SVD).
 
     The squared singular values are the roots of ``l^3 - c2 l^2 + c1 l - c0`` with
-    ``c2 = |J|_F^2``, ``c1 = |cof J|_F^2``, ``c0 = det^2`` (each a sum of squares: no
-    cancellation). The largest root by the trigonometric formula; the two others from
-    ``l_mid l_min = c0 / l_max`` and ``l_mid + l_min = (c1 - c0 / l_max) / l_max``, the
-    smallest as a quotient, so it keeps its relative accuracy however small it is.
+    ``c2 = |J|_F^2``, ``c1 = |cof J|_F^2``, ``c0 = det^2``. The largest root by the
+    trigonometric formula; the two others from ``l_mid l_min = c0 / l_max`` and
+    ``l_mid + l_min = (c1 - c0 / l_max) / l_max``, the smallest as a quotient. The cofactors
+    and the determinant carry relative errors up to ~eps cond^2 (not the SVD's eps cond):
+    2e-8 at the default limit of 1e4, enough for the limit check and the reported value.
     """
     c2 = math.fsum(x * x for x in J)
     c1 = math.fsum(x * x for x in C)
@@ -210,28 +211,33 @@ def jacobian_condition_number(J_s_hat) -> float:
 
 
 def _solve_checked(J_s_hat, rhs, cond_limit) -> np.ndarray:
-    """``J x = rhs`` for a 3x3 J by its adjugate (``x = adj(J) rhs / det J``, exact for a 3x3
-    up to round-off, cond(J) eps relative), after the condition check when ``cond_limit``
-    is given; :class:`IllConditionedJacobianError` when singular or not finite."""
+    """``J x = rhs`` for a 3x3 J by Gaussian elimination with partial pivoting in plain floats
+    (backward stable, as LAPACK's LU), after the condition check when ``cond_limit`` is
+    given; :class:`IllConditionedJacobianError` when singular or not finite."""
     values = np.asarray(J_s_hat, dtype=float).reshape(9).tolist()
-    b0, b1, b2 = np.asarray(rhs, dtype=float).reshape(3).tolist()
-    C = _cofactors(*values)
-    det = values[0] * C[0] + values[1] * C[1] + values[2] * C[2]
+    b = np.asarray(rhs, dtype=float).reshape(3).tolist()
     if cond_limit is not None:
-        cond = (_condition_number_3x3(values, C, det) if math.isfinite(math.fsum(values))
-                else math.inf)
+        cond = jacobian_condition_number(np.asarray(values))
         if not cond <= cond_limit:
             raise IllConditionedJacobianError(
                 f"cond(J_s_hat) = {cond:.3g} exceeds the limit {cond_limit:.3g}"
             )
-    if det == 0.0 or not math.isfinite(det):
-        raise IllConditionedJacobianError(f"J_s_hat is singular (det = {det!r})")
-    x = ((C[0] * b0 + C[3] * b1 + C[6] * b2) / det,  # adj(J) = cof(J)^T
-         (C[1] * b0 + C[4] * b1 + C[7] * b2) / det,
-         (C[2] * b0 + C[5] * b1 + C[8] * b2) / det)
-    if not math.isfinite(x[0] + x[1] + x[2]):
+    rows = [values[0:3] + [b[0]], values[3:6] + [b[1]], values[6:9] + [b[2]]]
+    for k in range(3):
+        pivot = max(range(k, 3), key=lambda r: abs(rows[r][k]))
+        rows[k], rows[pivot] = rows[pivot], rows[k]
+        head = rows[k]
+        if not abs(head[k]) > 0.0:  # zero, or NaN
+            raise IllConditionedJacobianError("J_s_hat is singular or not finite")
+        for r in range(k + 1, 3):
+            factor = rows[r][k] / head[k]
+            rows[r] = [a - factor * h for a, h in zip(rows[r], head, strict=True)]
+    x2 = rows[2][3] / rows[2][2]
+    x1 = (rows[1][3] - rows[1][2] * x2) / rows[1][1]
+    x0 = (rows[0][3] - rows[0][1] * x1 - rows[0][2] * x2) / rows[0][0]
+    if not math.isfinite(x0 + x1 + x2):
         raise IllConditionedJacobianError("the solution of J_s_hat x = b is not finite")
-    return np.array(x)
+    return np.array([x0, x1, x2])
 
 
 def nominal_joint_velocity(J_s_hat, Xdot_sr, cond_limit=DEFAULT_COND_LIMIT) -> np.ndarray:

@@ -102,3 +102,39 @@ def test_encoder_prediction_keeps_the_position_block_as_the_products_do():
         np.testing.assert_array_equal(x_new, np.concatenate([x[:3] + p, v, a]))
     P[0, 5] = np.nan  # a non-finite covariance still spreads as the products spread it
     assert np.isnan(ekf.predict_with_encoders(x, P, 1e-3, p, v, a, model)[1][0, 0])
+
+
+def test_closed_form_condition_number_and_solve_match_the_svd_and_lu():
+    rng = np.random.default_rng(12)
+    for _ in range(300):
+        U, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        V, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+        singular = np.sort(10.0 ** rng.uniform(-6.0, 3.0, 3))[::-1]
+        J = U @ np.diag(singular) @ V.T  # cond up to 1e9, any scale
+        reference = np.linalg.cond(J)
+        cond = sm.jacobian_condition_number(J)
+        if reference < 1e6:  # the closed form's error grows like eps cond^2
+            assert cond == pytest.approx(reference, rel=1e-15 * reference**2 + 1e-12)
+        else:  # still reported far beyond any limit
+            assert cond > 0.5 * reference
+        b = rng.normal(size=3)
+        if reference < 1e8:  # pivoted elimination: as accurate as LAPACK's LU
+            x = sm.nominal_joint_velocity(J, b, cond_limit=None)
+            np.testing.assert_allclose(x, np.linalg.solve(J, b),
+                                       rtol=0, atol=1e-14 * reference * np.abs(x).max())
+    assert sm.jacobian_condition_number(np.eye(3)) == pytest.approx(1.0, abs=1e-15)
+    assert sm.jacobian_condition_number(np.zeros((3, 3))) == np.inf
+
+
+def test_the_innovation_covariance_inverse_one_and_two_cameras_and_singular():
+    rng = np.random.default_rng(13)
+    A = rng.normal(size=(9, 9))
+    P = A @ A.T
+    for m in (2, 4):  # one camera (closed form), two cameras
+        H = np.zeros((m, 9))
+        H[:, :3] = rng.normal(size=(m, 3))
+        S = ekf.symmetrise(H @ P @ H.T + np.eye(m))
+        inverse = ekf._inverse_spd(S)
+        np.testing.assert_allclose(inverse @ S, np.eye(m), atol=1e-12)
+        # singular: NaN (the gate then refuses the measurement), not an exception
+        assert np.all(np.isnan(ekf._inverse_spd(np.zeros((m, m)))))
