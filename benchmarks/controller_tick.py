@@ -19,9 +19,15 @@ latter leaves out the time other processes take the core: this machine is shared
 all ticks after the first 100 (start-up), and the same for the ticks that carry a new camera
 frame (every 30 ms: EKF correction, Kabsch), plus the diagram / fused ratio of the medians
 and p99s. Targets (ISSUE): fused p99 <= 500 us over all ticks, median <= 250 us.
-Provisional: 2 shared cores, other work runs at the same time. Usage::
+Provisional: 2 shared cores, other work runs at the same time. With ``--baseline DIR``
+(another checkout's root, e.g. the main branch) the whole measurement is first repeated
+``--repeats`` times alternately for DIR and this checkout, each in a fresh process
+(``PYTHONPATH`` set to the checkout), and ``comparison`` holds each side's best CPU median
+and p99 per build and their ratio: on a loaded machine only a ratio measured in one run
+means something. Usage::
 
     python3 benchmarks/controller_tick.py [--seconds 3] [--scenario tx90_circle] [--rounds 2]
+                                          [--baseline DIR [--repeats 2]]
 
 writes ``benchmarks/results/controller_tick.json``.
 """
@@ -30,7 +36,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import platform
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -58,7 +67,59 @@ def main():
     parser.add_argument("--seconds", type=float, default=3.0)
     parser.add_argument("--scenario", default="tx90_circle")
     parser.add_argument("--rounds", type=int, default=2)
+    parser.add_argument("--baseline", type=Path, default=None,
+                        help="another checkout's root to compare with (same run)")
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--json-only", action="store_true",
+                        help="(internal) print the report as JSON, write nothing")
     args = parser.parse_args()
+    comparison = None
+    if args.baseline is not None:
+        comparison = compare(args.baseline.resolve(), args)
+    report = measure(args, quiet=args.json_only)
+    if args.json_only:
+        print(json.dumps(report))
+        return
+    if comparison is not None:
+        report["comparison"] = comparison
+    RESULT.parent.mkdir(parents=True, exist_ok=True)
+    RESULT.write_text(json.dumps(report, indent=2) + "\n")
+    print(f"wrote {RESULT}")
+
+
+def compare(baseline: Path, args) -> dict:
+    """Alternating fresh-process runs (record and replay, both builds) of this checkout and
+    ``baseline`` (``PYTHONPATH`` set to each root): per side the best (smallest) median and
+    p99 of each build's thread CPU time per tick over the repeats, and this / baseline."""
+    here = Path(__file__).resolve().parent.parent
+    command = [sys.executable, str(Path(__file__).resolve()), "--json-only", "--seconds",
+               str(args.seconds), "--scenario", args.scenario, "--rounds", str(args.rounds)]
+    runs = {"baseline": [], "this": []}
+    for _ in range(args.repeats):
+        for side, root in (("baseline", baseline), ("this", here)):
+            done = subprocess.run(command, env={**os.environ, "PYTHONPATH": str(root)},
+                                  capture_output=True, text=True, check=True)
+            runs[side].append(json.loads(done.stdout.strip().splitlines()[-1]))
+            fused = runs[side][-1]["fused"]["cpu"]["all_ticks"]
+            print(f"  {side}: fused CPU median {fused['median_us']:.0f} us, "
+                  f"p99 {fused['p99_us']:.0f} us")
+    out = {"baseline_root": str(baseline), "repeats": args.repeats}
+    for side, reports in runs.items():
+        out[side] = {build: {f"{ticks}_{stat}": min(r[build]["cpu"][ticks][stat]
+                                                    for r in reports)
+                             for ticks in ("all_ticks", "ticks_with_frame")
+                             for stat in ("median_us", "p99_us")} for build in BUILDS}
+    out["this_over_baseline"] = {
+        build: {key: out["this"][build][key] / out["baseline"][build][key]
+                for key in out["this"][build]} for build in BUILDS}
+    for build, ratios in out["this_over_baseline"].items():
+        print(f"  this / baseline, {build} (CPU, best of {args.repeats}): " + ", ".join(
+            f"{key} {value:.2f}" for key, value in ratios.items()))
+    return out
+
+
+def measure(args, quiet=False) -> dict:
+    """Records a run, replays it into both builds; the report (printed unless ``quiet``)."""
     scenario = load_scenario(args.scenario, [f"duration_s={args.seconds}"])
     h = scenario.controller.period_s
     ticks = int(round(args.seconds / h))
@@ -105,19 +166,21 @@ def main():
                 "ticks_with_frame": summary(ns[steady & with_frame]),
             }
             for key, s in report[build][clock].items():
-                print(f"{build:7s} {clock:4s} {key:20s} median {s['median_us']:6.0f} us  p99 "
-                      f"{s['p99_us']:6.0f} us  max {s['max_us']:6.0f} us  ({s['ticks']} ticks)")
-        print(f"{build}: replayed torque identical to the recorded one on {identical[build]} of "
-              f"{len(recorded)} ticks")
+                if not quiet:
+                    print(f"{build:7s} {clock:4s} {key:20s} median {s['median_us']:6.0f} us  "
+                          f"p99 {s['p99_us']:6.0f} us  max {s['max_us']:6.0f} us  "
+                          f"({s['ticks']} ticks)")
+        if not quiet:
+            print(f"{build}: replayed torque identical to the recorded one on "
+                  f"{identical[build]} of {len(recorded)} ticks")
     for clock in ("wall", "cpu"):
         d, f = report["diagram"][clock]["all_ticks"], report["fused"][clock]["all_ticks"]
         report[f"diagram_over_fused_{clock}"] = {
             "median": d["median_us"] / f["median_us"], "p99": d["p99_us"] / f["p99_us"]}
-        print(f"diagram / fused ({clock}): median {d['median_us'] / f['median_us']:.2f}x, "
-              f"p99 {d['p99_us'] / f['p99_us']:.2f}x")
-    RESULT.parent.mkdir(parents=True, exist_ok=True)
-    RESULT.write_text(json.dumps(report, indent=2) + "\n")
-    print(f"wrote {RESULT}")
+        if not quiet:
+            print(f"diagram / fused ({clock}): median {d['median_us'] / f['median_us']:.2f}x, "
+                  f"p99 {d['p99_us'] / f['p99_us']:.2f}x")
+    return report
 
 
 if __name__ == "__main__":
