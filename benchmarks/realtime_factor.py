@@ -5,13 +5,15 @@ time twice:
 
 - ``plain``: nothing wrapped; the real-time factor is ``sim_time / wall_time`` (and the same
   with process CPU time, less sensitive to the other work on this machine).
-- ``timed``: every LeafSystem callback of ``stereo_vs`` (methods named ``_calc*``,
-  ``_update*``, ``_initialize``, ``_expose*``, ``_publish``, ``_advance*``) is wrapped like
+- ``timed``: every LeafSystem callback of ``stereo_vs`` (every method whose first or second
+  argument after ``self`` is ``context``: output calculations, cache entries, events such as
+  the fused controller's ``_tick`` and ``_kabsch_update``, their helpers) is wrapped like
   ``camera_chain.ExclusiveTimer`` (exclusive time: nested upstream callbacks reached through
   ``Eval`` are subtracted) but with CPU time, reported per system name as microseconds per
-  1 ms tick and calls per tick. Whatever is not in a Python callback (plant, SceneGraph,
-  Drake's framework, callbacks named otherwise) is ``other_us_per_tick`` (timed CPU time per
-  tick minus the callbacks).
+  1 ms tick and calls per tick (less the timer's own cost per call, measured first: reading
+  the thread clock is a system call, ~5 us on this machine). Whatever is not in a Python
+  callback (plant, SceneGraph, Drake's framework) is ``other_us_per_tick`` (timed CPU time
+  per tick minus the callbacks and the timers' own cost).
 
 With ``--baseline DIR`` (another checkout's root, e.g. the main branch), the ``plain`` run is
 repeated ``--repeats`` times alternately for this checkout and for DIR, each in a fresh
@@ -54,7 +56,6 @@ from stereo_vs.simulation import build_simulation  # noqa: E402
 
 RESULT = Path(__file__).resolve().parent / "results" / "realtime_factor.json"
 TARGET_RTF = 2.0
-CALLBACK_PREFIXES = ("_calc", "_update", "_initialize", "_expose", "_publish", "_advance")
 
 
 def leaf_system_classes():
@@ -77,6 +78,25 @@ class PerSystemTimer(ExclusiveTimer):
     counting CPU time of this thread (``time.thread_time_ns``): on a shared machine the
     wall clock also counts the time other processes hold the core."""
 
+    def overhead_ns(self) -> float:
+        """CPU time [ns] one wrapped call adds (two readings of the thread clock, a system
+        call here, and the bookkeeping), measured on an empty method: subtracted per call."""
+        class Probe:
+            def get_name(self):
+                return "probe"
+
+        saved = self.samples.pop("probe", None)
+        empty = self.wrap("probe", lambda system: None)
+        probe, calls = Probe(), 2000
+        start = time.thread_time_ns()
+        for _ in range(calls):
+            empty(probe)
+        elapsed = time.thread_time_ns() - start
+        self.samples.pop("probe")
+        if saved is not None:
+            self.samples["probe"] = saved
+        return elapsed / calls
+
     def wrap(self, name, function):
         def timed(system, *args, **kwargs):
             self._children_ns.append(0)
@@ -92,11 +112,19 @@ class PerSystemTimer(ExclusiveTimer):
         return timed
 
 
+def is_callback(function) -> bool:
+    """A method taking ``(self, context, ...)`` (or ``(self, bound_argument, context, ...)``,
+    a ``functools.partial`` callback): what Drake calls back, or a helper of it (the exclusive
+    timing keeps a helper's time apart from its caller's; both count for their system)."""
+    names = list(inspect.signature(function).parameters)
+    return len(names) >= 2 and names[0] == "self" and "context" in names[1:3]
+
+
 def install(timer):
     originals = []
     for cls in leaf_system_classes():
         for name, member in list(vars(cls).items()):
-            if name.startswith(CALLBACK_PREFIXES) and inspect.isfunction(member):
+            if inspect.isfunction(member) and is_callback(member):
                 originals.append((cls, name, member))
                 setattr(cls, name, timer.wrap(name, member))
     return originals
@@ -184,6 +212,7 @@ def main():
           " 1 ms tick")
 
     timer = PerSystemTimer()
+    overhead_ns = timer.overhead_ns()
     originals = install(timer)
     try:
         timed = run(args.scenario, args.seconds)
@@ -191,17 +220,20 @@ def main():
         restore(originals)
     per_system = {}
     for name, samples in sorted(timer.samples.items(), key=lambda kv: -sum(kv[1])):
-        ns = np.asarray(samples, float)
+        ns = np.asarray(samples, float) - overhead_ns  # the timer's own cost per call
         per_system[name] = {
             "us_per_tick": float(ns.sum() / 1e3 / ticks),
             "calls_per_tick": float(ns.size / ticks),
             "median_us_per_call": float(np.median(ns) / 1e3),
         }
     callbacks_us = sum(v["us_per_tick"] for v in per_system.values())
-    timed_us = timed["cpu_us_per_tick"]
+    # The timers' own cost, taken out of the callbacks above, is not "other" either.
+    timer_us = overhead_ns / 1e3 * sum(len(v) for v in timer.samples.values()) / ticks
+    timed_us = timed["cpu_us_per_tick"] - timer_us
     for name, v in per_system.items():
         print(f"  {name:32s} {v['us_per_tick']:7.1f} us/tick  {v['calls_per_tick']:5.2f} calls")
-    print(f"  callbacks {callbacks_us:.0f} us/tick, rest {timed_us - callbacks_us:.0f} us/tick")
+    print(f"  callbacks {callbacks_us:.0f} us/tick, rest {timed_us - callbacks_us:.0f} us/tick"
+          f" (timers' own {timer_us:.0f} us/tick left out)")
 
     report = {
         "benchmark": "realtime_factor",
@@ -213,10 +245,12 @@ def main():
         "target_realtime_factor": TARGET_RTF,
         "plain": plain,
         "timed": {
-            "cpu_us_per_tick": timed_us,
+            "cpu_us_per_tick": timed_us,  # less the timers' own cost
+            "timer_overhead_us_per_tick": timer_us,
             "callbacks_us_per_tick": callbacks_us,
             "other_us_per_tick": timed_us - callbacks_us,
             "callbacks_per_tick": sum(v["calls_per_tick"] for v in per_system.values()),
+            "timer_overhead_us_per_call_subtracted": overhead_ns / 1e3,
             "per_system": per_system,
         },
     }
