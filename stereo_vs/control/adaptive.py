@@ -28,6 +28,31 @@ def adaptation_rate(Y_r, S_q, Gamma) -> np.ndarray:
     return -apply_gain(Gamma, np.asarray(Y_r, dtype=float).T @ np.asarray(S_q, dtype=float))
 
 
+def gravity_excitation_rate(Y_gravity, Kd) -> float:
+    """lambda_max(Y_g^T Kd^-1 Y_g) [1/s per unit Gamma]: the fastest rate of eq. (27) with
+    Gamma = I about a posture, on the gravity-excited parameter directions.
+
+    With the joint loop quasi-static (``Kd S_q ~ Y_g dTheta``, the parameter error's torque
+    balanced by the damping), eq. (27) gives ``dTheta' = -Gamma Y_g^T Kd^-1 Y_g dTheta``; a
+    scalar Gamma then converges the best-excited direction at ``Gamma`` times this rate.
+    ``Kd`` is the joint damping's diagonal (1-D, positive).
+    """
+    Y = np.asarray(Y_gravity, dtype=float)
+    Kd = np.asarray(Kd, dtype=float).reshape(-1)
+    if Kd.size != Y.shape[0] or not (Kd > 0.0).all():
+        raise ValueError(f"Kd must be {Y.shape[0]} positive values, got {Kd}")
+    return float(np.linalg.eigvalsh(Y.T @ (Y / Kd[:, None]))[-1])
+
+
+def adaptation_gain_for_time_constant(Y_gravity, Kd, time_constant_s) -> float:
+    """The scalar Gamma of eq. (27) whose best-excited gravity direction converges with the
+    time constant ``time_constant_s`` [s]: ``1 / (T_a lambda_max(Y_g^T Kd^-1 Y_g))``
+    (:func:`gravity_excitation_rate`; the rule of docs/tuning.md, "Adaptation gain")."""
+    if not time_constant_s > 0.0:
+        raise ValueError(f"the adaptation time constant must be > 0, got {time_constant_s}")
+    return 1.0 / (float(time_constant_s) * gravity_excitation_rate(Y_gravity, Kd))
+
+
 def hold_torque(Y_gravity, theta_hat, qdot, damping, q_error=None, stiffness=0.0
                 ) -> np.ndarray:
     """tau = Y_r(q, 0, 0, 0) Theta hat - D q' + K (q_hold - q) [N m] (docs/method.md, note 13).

@@ -70,3 +70,18 @@ def test_saturate_clips_and_flags():
     np.testing.assert_array_equal(mask, [False, True, True, False])
     with pytest.raises(ValueError):
         adaptive.saturate(np.ones(2), np.array([1.0, 0.0]))
+
+
+def test_the_gamma_rule_gives_its_time_constant_on_the_gravity_directions():
+    # Quasi-static joint loop: Kd S_q = Y_g dTheta, so dTheta' = -Gamma Y_g^T Kd^-1 Y_g dTheta;
+    # the rule's Gamma makes the fastest such direction decay at 1 / T_a.
+    rng = np.random.default_rng(3)
+    Y_g, Kd = rng.normal(size=(3, 7)), np.array([400.0, 400.0, 120.0])
+    T_a = 0.05
+    Gamma = adaptive.adaptation_gain_for_time_constant(Y_g, Kd, T_a)
+    rates = np.linalg.eigvalsh(Gamma * Y_g.T @ np.diag(1.0 / Kd) @ Y_g)
+    assert rates[-1] == pytest.approx(1.0 / T_a)
+    with pytest.raises(ValueError):
+        adaptive.adaptation_gain_for_time_constant(Y_g, Kd, 0.0)
+    with pytest.raises(ValueError):
+        adaptive.gravity_excitation_rate(Y_g, np.array([400.0, 0.0, 120.0]))
