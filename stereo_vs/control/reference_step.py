@@ -50,14 +50,21 @@ class ReferenceParams:
     period_s: float = 1e-3
     cond_limit: float = sm.DEFAULT_COND_LIMIT
     smooth_restart: bool = False
+    # The reference limits (this project's addition, docs/tuning.md "Reference limits"):
+    # |S_q| = |q' - q_r'| <= speed_error_limit [rad/s] and |q_r''| <= acceleration_limit
+    # [rad/s^2] per joint (inf: none, the faithful law); while a limit binds, the integrals
+    # of eq. (20) are frozen (anti-windup).
+    speed_error_limit: float = np.inf
+    acceleration_limit: float = np.inf
 
     @classmethod
     def make(cls, Kp, K1, K2, kappa, mu, period_s=1e-3, cond_limit=sm.DEFAULT_COND_LIMIT,
-             smooth_restart=False):
+             smooth_restart=False, speed_error_limit=np.inf, acceleration_limit=np.inf):
         """From scalar, diagonal (3,) or 3x3 gains (``sm.diagonal_as_vector``)."""
         return cls(*(sm.diagonal_as_vector(k) for k in (Kp, K1, K2)),
                    np.asarray(kappa, float), np.asarray(mu, float), float(period_s),
-                   float(cond_limit), bool(smooth_restart))
+                   float(cond_limit), bool(smooth_restart), float(speed_error_limit),
+                   float(acceleration_limit))
 
 
 class ReferenceInputs(NamedTuple):
@@ -82,6 +89,7 @@ class Reference(NamedTuple):
     mode: Mode
     S_s: np.ndarray
     state: np.ndarray  # the state the outputs used (restarted on a switch to TRACKING)
+    limited: bool = False  # a reference limit bound on this tick (the integrals then hold)
 
 
 def initial_state() -> np.ndarray:
@@ -140,6 +148,10 @@ def evaluate(p: ReferenceParams, x, u: ReferenceInputs, now: float) -> Reference
             ok = False
             qr_dot = np.zeros(3)
             qr_ddot = np.zeros(3)
+    limited = False
+    if ok and finite_inputs and (p.speed_error_limit < np.inf or p.acceleration_limit < np.inf):
+        qr_dot, qr_ddot, limited = limited_reference(u.qdot, qr_dot, qr_ddot,
+                                                     p.speed_error_limit, p.acceleration_limit)
     if finite_inputs:
         S_q = sm.joint_error_surface(u.qdot, qr_dot)  # eq. (25)
     else:  # keep every output finite: zero what cannot be computed
@@ -148,14 +160,27 @@ def evaluate(p: ReferenceParams, x, u: ReferenceInputs, now: float) -> Reference
         S_sdelta = S_sdelta if np.isfinite(S_sdelta).all() else np.zeros(3)
         dX_s = dX_s if np.isfinite(dX_s).all() else np.zeros(3)
     return Reference(qr_dot, qr_ddot, S_q, S_sdelta, dX_s,
-                     np.array([min(cond, COND_REPORT_CAP), float(ok)]), mode, S_s, x)
+                     np.array([min(cond, COND_REPORT_CAP), float(ok)]), mode, S_s, x, limited)
+
+
+def limited_reference(qdot, qr_dot, qr_ddot, speed_error_limit, acceleration_limit):
+    """(q_r', q_r'', bound): q_r' moved so that |q' - q_r'| <= ``speed_error_limit`` and q_r''
+    clipped to +-``acceleration_limit``, per joint; ``bound`` when either changed anything.
+    Kd S_q (eq. 26) is then at most Kd times the speed limit, and M q_r'' bounded: a jump of
+    the visual estimates (a rig move) cannot command more than that."""
+    qdot = np.asarray(qdot, float)
+    S_q = qdot - qr_dot
+    S_q_limited = np.clip(S_q, -speed_error_limit, speed_error_limit)
+    qr_ddot_limited = np.clip(qr_ddot, -acceleration_limit, acceleration_limit)
+    bound = bool(np.any(S_q_limited != S_q) or np.any(qr_ddot_limited != qr_ddot))
+    return qdot - S_q_limited, qr_ddot_limited, bound
 
 
 def advance(p: ReferenceParams, r: Reference) -> np.ndarray:
     """The next state: the integrators of eq. (20) by explicit Euler while TRACKING and ok,
     frozen otherwise."""
     x = r.state.copy()  # already restarted if the mode just became TRACKING
-    if r.mode == Mode.TRACKING and r.reference_status[1] > 0.5:
+    if r.mode == Mode.TRACKING and r.reference_status[1] > 0.5 and not r.limited:
         sigma_dot, xi_dot = sm.integrator_rates(r.S_s_delta, p.mu)
         x[_SIGMA] += p.period_s * sigma_dot  # explicit Euler on eq. (20)
         x[_XI] += p.period_s * xi_dot

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import functools
 
+import numpy as np
 from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import BasicVector, LeafSystem, ValueProducer
 
@@ -75,13 +76,17 @@ class SlidingModeReference(LeafSystem):
             bumpless S_s(t0) (1 + kappa (t - t0)) exp(-kappa (t - t0))
             (:func:`~stereo_vs.control.sliding_mode.smooth_decaying_surface`), whose zero
             rate at t0 removes the step -kappa S_s(t0) from q_r'' at every restart.
+        speed_error_limit, acceleration_limit: the reference limits (inf: none, the faithful
+            law): |q' - q_r'| [rad/s] and |q_r''| [rad/s^2] clipped per joint, the integrals
+            held while either binds (:func:`~stereo_vs.control.reference_step.limited_reference`).
     """
 
     def __init__(self, Kp, K1, K2, kappa, mu, period_s=1e-3, cond_limit=sm.DEFAULT_COND_LIMIT,
-                 smooth_restart=False):
+                 smooth_restart=False, speed_error_limit=np.inf, acceleration_limit=np.inf):
         super().__init__()
         self._params = rs.ReferenceParams.make(Kp, K1, K2, kappa, mu, period_s, cond_limit,
-                                               smooth_restart)
+                                               smooth_restart, speed_error_limit,
+                                               acceleration_limit)
         self._inputs = [self.DeclareVectorInputPort(name, size) for name, size in rs.INPUTS]
         self._state_index = self.DeclareDiscreteState(BasicVector(rs.initial_state()))
         self.DeclarePeriodicDiscreteUpdateEvent(self._params.period_s, 0.0, self._update)
