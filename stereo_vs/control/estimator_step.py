@@ -88,6 +88,11 @@ class EstimatorParams:
     coast_after_s: float = 0.1
     coast_rate_stds: tuple[float, float] = (1.0, 10.0)
     max_pair_skew_s: float = 0.015
+    # Re-initialising after max_consecutive_rejections gated frames (a rig move, a jump):
+    # keep the last velocity and acceleration estimates instead of zero (issue 11 item 6; a
+    # target on the paper's 2 m/s circle restarted at rest and its rates then overshot into
+    # the torque). False: zero, the previous behaviour.
+    reinit_keeps_rates: bool = False
 
     def __post_init__(self):
         measurement.port_name(self.marker)  # raises on an unknown marker
@@ -236,14 +241,24 @@ def _measure(p, now, raw, meta, history, encoders):
     for cameras in groups:
         _apply(p, cameras, pixels, capture_times[cameras[0]], meta, history)
     head = int(meta[_HEAD])
+    rates = None
     if not ekf.covariance_is_healthy(history.P[head]):
         _lose_lock(meta, history)
     elif meta[_CONSECUTIVE_REJECTIONS] >= p.max_consecutive_rejections:
+        if p.reinit_keeps_rates:
+            rates = kept_rates(history.x[head])
         _lose_lock(meta, history)
     else:
         return
     if pair:  # re-initialise at once from the current pair
-        _initialise(p, now, pixels, t_pair, meta, history, encoders)
+        _initialise(p, now, pixels, t_pair, meta, history, encoders, rates)
+
+
+def kept_rates(x) -> tuple[np.ndarray, np.ndarray] | None:
+    """(velocity [m/s], acceleration [m/s^2]) of a filter state to restart from; None when
+    not finite (then the restart is at rest)."""
+    v, a = np.array(x[ekf.VELOCITY]), np.array(x[ekf.ACCELERATION])
+    return (v, a) if np.isfinite(v).all() and np.isfinite(a).all() else None
 
 
 def _apply(p, cameras, pixels, capture_time, meta, history):
@@ -283,14 +298,19 @@ def _apply(p, cameras, pixels, capture_time, meta, history):
     meta[_LAST_ACCEPTED] = max(meta[_LAST_ACCEPTED], capture_time)
 
 
-def _initialise(p, now, pixels, capture_time, meta, history, encoders) -> bool:
-    """Starts the filter from a triangulated stereo pair; False if it cannot."""
+def _initialise(p, now, pixels, capture_time, meta, history, encoders, rates=None) -> bool:
+    """Starts the filter from a triangulated stereo pair (with the encoders' velocity, or
+    ``rates`` = (velocity, acceleration) kept from before); False if it cannot."""
     tri = triangulate_stereo(p.rig, pixels[0], pixels[1])
     if not tri.ok or capture_time < now - (p.slots - 1) * p.period_s:
         return False
     v_Cl = encoders[2] @ encoders[1] if encoders is not None else None
+    if v_Cl is None and rates is not None:
+        v_Cl = rates[0]
     x, P = ekf.initial_state(tri.p_Cl, p.rig, p.pixel_var, p.initial_velocity_std,
                              p.initial_acceleration_std, v_Cl=v_Cl)
+    if encoders is None and rates is not None:
+        x[ekf.ACCELERATION] = rates[1]
     x, P = ekf.predict(x, P, now - capture_time, p.q_jerk)
     history.times[:] = ekf.EMPTY_SLOT_TIME
     head = int(meta[_HEAD])
