@@ -23,9 +23,9 @@ target:
   static_position: [0.05, -0.75, 0.55]
 controller:
   q_wrist_deg: [0.0, 33.8, 0.0]
-  supervisor:
-    # Servo with the prior from the start, as before the start-up identification existed:
-    # here its excursion (J3 +10 deg from 125 deg) comes within 10 deg of J3's limit, and it
-    # spans about 3 cm in its second direction, short of the schema's 0.05 m window spread,
-    # so the first fit came only after identify_max_s. tx90_circle and all_options run it.
-    identify_before_first_fit: false
+# The start-up identification runs (the schema default): its excursion moves each joint away
+# from its nearer limit and is sized to the schema's 0.05 m window spread
+# (controller.supervisor.identify_away_from_limits, identify_spread_margin; docs/architecture.md
+# "Start-up"). Before those rules it went J3 +10 deg from 125 deg (within 10 deg of the limit)
+# and spanned about 3 cm, so the first fit came only after identify_max_s and the shipped file
+# turned it off.

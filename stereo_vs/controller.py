@@ -54,9 +54,11 @@ from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import ConstantVectorSource, Demultiplexer
 
 from stereo_vs import measurement
+from stereo_vs.control import adaptive as adaptive_law
 from stereo_vs.control import (
     classical_step,
     estimator_step,
+    identification,
     reference_step,
     servo_step,
     supervisor_step,
@@ -169,6 +171,9 @@ class Controller:
     elements: ControllerElements | None = None
 
 
+#: The largest IDENTIFYING amplitude the spread sizing may choose [deg] (the schema's bound on
+#: ``identify_amplitude_deg``).
+IDENTIFY_MAX_AMPLITUDE_DEG = 45.0
 #: ``controller.build`` -> how the element list becomes a System (docs/architecture.md).
 BUILDS = CONTROLLER_BUILDS
 #: The controller's inputs, in export order.
@@ -217,12 +222,10 @@ def controller_elements(scenario: Scenario):
             c.constraints)
     adaptive = servo_step.AdaptiveParams.make(
         robot_regressor.evaluate, theta_initial, np.diag(g.Kd),
-        g.Gamma * np.eye(theta_initial.size), np.diag(g.hold_damping), period_s=h,
+        adaptation_gain(scenario) * np.eye(theta_initial.size), np.diag(g.hold_damping), period_s=h,
         adapt=g.adapt and c.method == "paper", resume_blend_s=g.resume_blend_s,
         hold_stiffness=np.diag(g.hold_stiffness),
-        identification=IdentificationParams(
-            np.radians(s.identify_amplitude_deg), s.identify_frequency_hz,
-            s.identify_stiffness, s.identify_damping))
+        identification=identification_params(scenario, plant))
     elements = ControllerElements(
         period_s=h, rig=rig, max_reprojection_error_px=5.0,
         kinematics=MarkerKinematics(plant, plant.GetFrameByName(tx90.MARKER_FRAME),
@@ -237,6 +240,7 @@ def controller_elements(scenario: Scenario):
             rig, m, period_s=h, q_jerk=e.ekf_q_jerk, pixel_std_px=ekf_pixel_std_px(scenario),
             gate_probability=e.ekf_gate_probability, use_encoders=(m == "end_effector"),
             encoder_model=EncoderModel(position_random_walk=e.ekf_encoder_position_random_walk),
+            reinit_keeps_rates=e.ekf_reinit_keeps_rates,
         ) for m in measurement.MARKERS},
         desired_offset_B=(np.asarray(c.desired_offset_B, float)
                           if np.any(np.asarray(c.desired_offset_B) != 0.0) else None),
@@ -251,7 +255,9 @@ def controller_elements(scenario: Scenario):
             identify_max_s=s.identify_max_s or np.inf),
         reference=reference_step.ReferenceParams.make(
             np.diag(g.Kp), np.diag(g.K1), np.diag(g.K2), g.kappa, g.mu, period_s=h,
-            smooth_restart=g.smooth_restart),
+            smooth_restart=g.smooth_restart,
+            speed_error_limit=g.reference_speed_error_limit_rad_s or np.inf,
+            acceleration_limit=g.reference_acceleration_limit_rad_s2 or np.inf),
         acceleration_feedforward=bool(g.desired_acceleration_feedforward),
         adaptive=adaptive,
         wrist=servo_step.WristParams.make(q_wrist, np.asarray(g.wrist_Kp),
@@ -262,6 +268,51 @@ def controller_elements(scenario: Scenario):
         orientation_online=c.orientation == "online",
     )
     return elements, plant, theta_initial
+
+
+def adaptation_gain(scenario: Scenario) -> float:
+    """Gamma of eq. (27): ``controller.gains.Gamma``, or from
+    ``adaptation_time_constant_s`` about the start posture (docs/tuning.md)."""
+    g = scenario.controller.gains
+    if g.adaptation_time_constant_s <= 0.0:
+        return g.Gamma
+    zero = np.zeros(3)
+    q0 = np.radians(scenario.robot.q_initial_deg[:3])
+    try:
+        return adaptive_law.adaptation_gain_for_time_constant(
+            robot_regressor.evaluate(q0, zero, zero, zero), g.Kd, g.adaptation_time_constant_s)
+    except ValueError as e:
+        raise ScenarioError(f"controller.gains.adaptation_time_constant_s: {e}") from e
+
+
+def identification_params(scenario: Scenario, plant) -> IdentificationParams:
+    """The IDENTIFYING excursion (stereo_vs/control/identification.py): the amplitudes as
+    given, each joint away from its nearer limit, scaled to the Kabsch fit's spread, on the
+    controller's nominal kinematics about the start posture (docs/architecture.md)."""
+    c = scenario.controller
+    s, e = c.supervisor, c.estimation
+    q0 = np.radians(scenario.robot.q_initial_deg[:3])
+    lower, upper = tx90.POSITION_LOWER[:3], tx90.POSITION_UPPER[:3]
+    direction = (identification.direction_away_from_limits(q0, lower, upper)
+                 if s.identify_away_from_limits else np.ones(3))
+    p = IdentificationParams(np.radians(s.identify_amplitude_deg), s.identify_frequency_hz,
+                             s.identify_stiffness, s.identify_damping, direction)
+    if s.identify_spread_margin <= 0.0 or e.orientation_min_spread_m <= 0.0:
+        return p
+    kinematics = MarkerKinematics(plant, plant.GetFrameByName(tx90.MARKER_FRAME),
+                                  tx90.p_MarkerFrame_Marker, (0, 1, 2))
+    q_wrist, zero = np.radians(c.q_wrist_deg), np.zeros(6)
+
+    def marker_position(q):
+        return kinematics.evaluate(np.concatenate([q, q_wrist]), zero)[:3]
+
+    room = identification.room_rad(q0, lower, upper, direction,
+                                   np.radians(s.identify_limit_clearance_deg))
+    period = scenario.cameras.period_s
+    return identification.amplitude_for_spread(
+        p, marker_position, q0, e.orientation_min_spread_m, e.orientation_window * period,
+        period, np.minimum(room, np.radians(IDENTIFY_MAX_AMPLITUDE_DEG)),
+        margin=s.identify_spread_margin)
 
 
 def classical_params(scenario: Scenario, rig: StereoRig):

@@ -407,6 +407,10 @@ class GainsConfig:
     mu: float = num(0.05, "s/px", "[0.0001, 1000]")  # tanh(mu S) replaces sign(S)
     Kd: list[float] = vec((400.0, 400.0, 120.0), "N m s/rad", "[0, 100000]")
     Gamma: float = num(0.02, "", "[0, 1000]")  # adaptation gain (scalar times identity)
+    # > 0: Gamma follows from this adaptation time constant instead (docs/tuning.md,
+    # "Adaptation gain"): Gamma = 1 / (T_a lambda_max(Y_g^T Kd^-1 Y_g)) at the start posture;
+    # 0: Gamma as given.
+    adaptation_time_constant_s: float = num(0.0, "s", "[0, 3600]")
     adapt: bool = flag(True)
     # Feed the target's estimated visual acceleration forward into Xs_r'' (docs/method.md);
     # False uses zero, trading lag for less EKF acceleration noise in the torque.
@@ -418,6 +422,11 @@ class GainsConfig:
     # Bumpless resume: the torque blends from the hold torque to the tracking torque over this
     # time after every switch to TRACKING [s] (0: switch at once).
     resume_blend_s: float = num(0.0, "s", "[0, 60]")
+    # Reference limits (docs/tuning.md "Reference limits"; 0: none, the faithful law): the
+    # joint velocity error S_q = q' - q_r' and q_r'' are clipped per joint, and the integrals
+    # of eq. (20) hold while a limit binds (anti-windup at saturation).
+    reference_speed_error_limit_rad_s: float = num(0.0, "rad/s", "[0, 1000]")
+    reference_acceleration_limit_rad_s2: float = num(0.0, "rad/s^2", "[0, 100000]")
     hold_damping: list[float] = vec((60.0, 60.0, 20.0), "N m s/rad", "[0, 100000]")
     # Stiffness about the posture each hold began in (0: gravity compensation and damping
     # only, which lets the arm sink by the gravity estimate's error).
@@ -436,6 +445,10 @@ class EstimationConfig:
     # before). 5/3 keeps the shipped 0.5 px at the shipped 0.3 px noise (docs/tuning.md).
     ekf_pixel_std_per_noise_px: float = num(5.0 / 3.0, "", "[0, 100]")
     ekf_gate_probability: float = num(0.999, "", "[0.5, 0.999999]")
+    # An EKF re-initialised after its gate refused 5 frames in a row (a rig move) keeps its
+    # velocity and acceleration estimates (False: restarts at rest; docs/tuning.md,
+    # "paper_circle").
+    ekf_reinit_keeps_rates: bool = flag(False)
     # The end-effector EKF predicts from the encoders; its position offset random walk
     # stands for the error of R_ClB hat times the arm's speed (EncoderModel).
     ekf_encoder_position_random_walk: float = num(1e-4, "m^2/s", "[1e-09, 1]")
@@ -482,6 +495,13 @@ class SupervisorConfig:
     identify_frequency_hz: list[float] = vec((0.8, 1.0, 1.2), "Hz", "[0, 10]")
     identify_stiffness: list[float] = vec((3000.0, 3000.0, 1000.0), "N m/rad", "[0, 100000]")
     identify_damping: list[float] = vec((300.0, 300.0, 60.0), "N m s/rad", "[0, 10000]")
+    # Each joint moves away from its nearer position limit (False: every joint upwards, as
+    # before), and stays this far inside its far limit.
+    identify_away_from_limits: bool = flag(True)
+    identify_limit_clearance_deg: float = num(15.0, "deg", "[0, 90]")
+    # The amplitudes are scaled (one factor) so that the marker's path over the Kabsch window
+    # spans this many times orientation_min_spread_m (0: the amplitudes as given).
+    identify_spread_margin: float = num(1.5, "", "[0, 100]")
 
 
 @dataclasses.dataclass
