@@ -2,9 +2,12 @@
 # on tx90_circle's table placement (base_link at (0, -0.25, 0.2) m, yaw -90 deg, wrist held at
 # (0, 33.8, 0) deg), starting about 8 cm from a static target, which it reaches and holds.
 # Every other field (cameras, knowledge errors, gains, estimation) is at its schema default.
-# Measured (3 s, stereo-vs simulate defaults): task error 80 mm in the first 0.25 s, 4-12 mm
-# from 0.5 s on (steady RMS 9.4 mm: the default 640x480 pair's depth noise), converged; every
-# joint >= 20 deg inside its limits (J3 at most 125 deg, limit 145 deg).
+# Measured (3 s, seed 1, stereo-vs simulate defaults), with the start-up identification: it
+# moves J1 +22, J2 -16, J3 -27 deg (J3 from 125 down to 96 deg; every joint >= 20 deg inside
+# its limits), the marker up to 320 mm from the target, the first fit is valid at 0.8 s
+# (R_ClB 1.3 deg off), then the task error is 4-20 mm from 1.1 s on (RMS 11.3 mm over the last
+# 2 s: the default 640x480 pair's depth noise; 9.4 mm when it servoed on the prior from the
+# start, 10 deg off).
 # This scenario must always build and run; CI runs it for 0.1 s through the CLI's override
 # path.
 name: defaults
