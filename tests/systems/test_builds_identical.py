@@ -29,6 +29,13 @@ CASES = {
                          "controller.supervisor.identify_before_first_fit=false"], 2.0),
     # A classical method (controller.method): Broyden, the most stateful (probing moves,
     # then secant updates), with the prior R_ClB (controller.orientation: no Kabsch update).
+    # The switches beside the faithful law: the reference limits (binding after the
+    # identification), the Gamma rule and the rate-keeping EKF re-initialisation.
+    "tx90_circle_limits": ("tx90_circle", [
+        "duration_s=1.5", "controller.gains.reference_speed_error_limit_rad_s=0.2",
+        "controller.gains.reference_acceleration_limit_rad_s2=5",
+        "controller.gains.adaptation_time_constant_s=0.05",
+        "controller.estimation.ekf_reinit_keeps_rates=true"], 1.5),
     "tx90_circle_broyden_prior": ("tx90_circle", ["duration_s=1.5", "controller.method=broyden",
                                                   "controller.orientation=prior"], 1.5),
 }
