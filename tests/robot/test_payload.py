@@ -119,3 +119,25 @@ def test_closed_loop_with_a_payload_gripped_mid_run_logs_the_split_of_its_error(
     assert m["estimation_error_rms_mm"] is not None and m["control_error_rms_mm"] is not None
     assert m["steady_task_error_rms_mm"] <= (m["estimation_error_rms_mm"]
                                             + m["control_error_rms_mm"] + 1e-9)
+
+
+@pytest.mark.slow
+def test_with_the_gamma_rule_adaptation_lowers_the_error_after_an_attach():
+    """tx90_payload with the paper's law the only compensation (K1 = K2 = 0), the payload
+    gripped at 1.5 s: Gamma from a 20 ms adaptation time constant (docs/tuning.md,
+    "Adaptation gain") against adapt=false, the RMS task error over [2, 3] s."""
+    from stereo_vs.metrics import task_error_vectors_mm
+    from stereo_vs.simulation import run_scenario
+
+    common = ["duration_s=3.0", "robot.payload_attach_time_s=1.5",
+              "evaluation.perturbation_times_s=[1.5]", "controller.gains.K1=[0, 0, 0]",
+              "controller.gains.K2=[0, 0, 0]"]
+    rms = {}
+    for name, switch in (("adaptive", "controller.gains.adaptation_time_constant_s=0.02"),
+                         ("fixed", "controller.gains.adapt=false")):
+        result = run_scenario(load_scenario("tx90_payload", [*common, switch]))
+        t, e = result.log["t"], np.linalg.norm(task_error_vectors_mm(result.log), axis=1)
+        rms[name] = float(np.sqrt(np.mean(e[(t >= 2.0) & (t <= 3.0)] ** 2)))
+    # Measured 3.95 mm adaptive against 4.68 mm fixed (1.18x); peaks after the attach 6.5 vs
+    # 7.6 mm. The 10 s runs of docs/tuning.md give 1.19-1.24x on seeds 1-3.
+    assert rms["fixed"] > 1.1 * rms["adaptive"], rms
