@@ -6,6 +6,12 @@
 #   transient (the 4 s move recovers in about 1.1 s, the 7 s move lands 2 s after the attach),
 #   so the peak and the steady error after the attach would mix two causes. With the rig fixed,
 #   every difference between adaptive and adapt=false runs is the payload's.
+# Adaptation (docs/tuning.md, "Adaptation gain"): the shipped Gamma 0.02 gives the gravity
+# parameters a 45 s time constant, and here the payload adds only 14 / 4.5 N m on J2 / J3 (the
+# forearm is folded up), which the reference's integrals absorb: adaptive and adapt=false agree
+# to 0.03 mm. With K1 = K2 = 0 and controller.gains.adaptation_time_constant_s=0.02 the
+# adaptive law lowers the steady error 1.19-1.24x (seeds 1-3); with the integrals on, a fast
+# Gamma only adds torque noise, so this file keeps the shipped gains.
 name: tx90_payload
 description: |
   tx90_circle (r = 0.2 m, w = 3.5 rad/s) with a 5 kg payload gripped at t = 5 s on the true arm (unknown to the controller); the rig does not move.

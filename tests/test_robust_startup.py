@@ -67,3 +67,23 @@ def test_a_25_ms_latency_leaves_the_orientation_error_small():
     angle = rotation_angle_deg(log["R_ClB_estimate"], log["R_ClB_true"])
     assert np.max(angle[t >= 2.5]) < 1.0
     assert metrics["orientation_estimate_error_deg"] < 0.5
+
+
+def test_defaults_identify_away_from_the_limits_and_fit_within_a_second():
+    # The schema's 0.05 m window spread: the sized excursion (J1 +22, J2 -16, J3 -27 deg)
+    # fitted at 0.8 s (measured); J3 moved away from its limit (125 -> 96 deg), every joint
+    # >= 20 deg inside its limits. Before: J3 towards its limit, no fit before identify_max_s.
+    from stereo_vs.robot import tx90
+
+    scenario = load_scenario("defaults", ["duration_s=1.2"])
+    log = run_scenario(scenario).log
+    mode, status = log["mode"].reshape(-1), log["orientation_status"]
+    fitted = np.flatnonzero(status[:, STATUS_VALID] == 1.0)
+    assert np.any(mode == float(Mode.IDENTIFYING))
+    assert fitted.size > 0 and log["t"][fitted[0]] < 1.0
+    assert mode[-1] == float(Mode.TRACKING)
+    q = log["q"][:, :3]
+    margin = np.minimum(q - tx90.POSITION_LOWER[:3], tx90.POSITION_UPPER[:3] - q)
+    assert np.degrees(margin.min()) > 15.0
+    q0 = np.radians(scenario.robot.q_initial_deg[2])
+    assert q[:, 2].max() <= q0 + np.radians(0.5)  # J3 never went towards its upper limit
