@@ -74,11 +74,15 @@ controller:
     smooth_restart: true
     resume_blend_s: 0.2
     hold_stiffness: [100.0, 100.0, 50.0]
+    adaptation_time_constant_s: 0.3
+    reference_speed_error_limit_rad_s: 2.0
+    reference_acceleration_limit_rad_s2: 500.0
   estimation:
     ekf_q_jerk: 20.0
     ekf_pixel_std_px: 0.7
     ekf_pixel_std_per_noise_px: 2.0
     ekf_gate_probability: 0.995
+    ekf_reinit_keeps_rates: true
     orientation_window: 40
     orientation_min_spread_m: 0.03
     orientation_residual_jump_m: 0.04
@@ -99,6 +103,9 @@ controller:
     identify_frequency_hz: [0.7, 0.9, 1.1]
     identify_stiffness: [2500.0, 2500.0, 800.0]
     identify_damping: [250.0, 250.0, 50.0]
+    identify_away_from_limits: false
+    identify_limit_clearance_deg: 10.0
+    identify_spread_margin: 0.0
 evaluation:
   window_s: 0.5
   perturbation_times_s: [1.5]
