@@ -64,6 +64,10 @@ class CoulombFriction:
         self._fc_negative = fc_negative
         self._half_difference = (fc_positive - fc_negative) * 0.5
 
+    def coefficients(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(Fc-, (Fc+ - Fc-) / 2)``: ``friction(v) = s (Fc- + (Fc+ - Fc-) / 2 (1 + s))``."""
+        return self._fc_negative, self._half_difference
+
     def __call__(self, v) -> np.ndarray:
         s = np.tanh(np.asarray(v, dtype=float) / self._v_smooth)
         return s * (self._fc_negative + self._half_difference * (1.0 + s))

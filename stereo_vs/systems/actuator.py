@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from pydrake.systems.framework import BasicVector, LeafSystem
 
@@ -57,6 +59,9 @@ class Tx90Actuator(LeafSystem):
         self._coulomb = bool(coulomb)
         self._v_smooth = float(v_smooth)
         self._friction = CoulombFriction(COULOMB_POSITIVE, COULOMB_NEGATIVE, self._v_smooth)
+        # Its coefficients, and -limit, for the inlined 1 kHz path (_calc_actuation).
+        self._fc_negative, self._half_difference = self._friction.coefficients()
+        self._negative_limit = -self._torque_limit
         self._torque_commanded = self.DeclareVectorInputPort("tx90.torque_commanded", 6)
         self._velocity = self.DeclareVectorInputPort("velocity", 6)
         command_only = {self._torque_commanded.ticket()}
@@ -69,17 +74,22 @@ class Tx90Actuator(LeafSystem):
             prerequisites_of_calc=command_only,
         )
 
-    def _applied(self, context) -> np.ndarray:
-        return saturate_torque_command(self._torque_commanded.Eval(context), self._torque_limit)
-
     def _calc_torque_measured(self, context, output: BasicVector) -> None:
-        output.SetFromVector(self._applied(context))
+        output.SetFromVector(
+            saturate_torque_command(self._torque_commanded.Eval(context), self._torque_limit))
 
     def _calc_actuation(self, context, output: BasicVector) -> None:
-        tau = self._applied(context)
+        # The 1 kHz path (the plant pulls it every step): saturate_torque_command and the
+        # friction model inlined, the same operations in the same order (bit-identical), with
+        # one float sum screening each finiteness test (finite sum: every entry finite).
+        tau = self._torque_commanded.Eval(context)
+        if not math.isfinite(tau.sum()):
+            tau = np.where(np.isfinite(tau), tau, 0.0)
+        tau = np.minimum(np.maximum(tau, self._negative_limit), self._torque_limit)
         if self._coulomb:
             v = self._velocity.Eval(context)
-            if not np.isfinite(v).all():
+            if not math.isfinite(v.sum()) and not np.isfinite(v).all():
                 raise RuntimeError(f"Tx90Actuator: non-finite joint velocity {v}")
-            tau = tau - self._friction(v)
+            s = np.tanh(v / self._v_smooth)
+            tau = tau - s * (self._fc_negative + self._half_difference * (1.0 + s))
         output.SetFromVector(tau)
