@@ -182,7 +182,9 @@ def add_table(plant, table) -> None:
 def make_station(scenario: Scenario, meshcat=None) -> Station:
     """The ``station`` Diagram (its ports are listed in this module's docstring).
 
-    With ``meshcat``, a MeshcatVisualizer (illustration role) is added inside it.
+    With ``meshcat``, a MeshcatVisualizer (illustration role) is added inside it. The target
+    cube's and the rig's geometry are in its SceneGraph (and ``query_object``) only with
+    ``meshcat`` or rendered cameras, the two that see them.
     """
     builder = DiagramBuilder()
     r = scenario.robot
@@ -219,17 +221,21 @@ def make_station(scenario: Scenario, meshcat=None) -> Station:
     builder.Connect(actuator.GetOutputPort("actuation"), plant.get_actuation_input_port(model))
 
     # The world's motions: target cube and stereo rig, with their own geometry.
+    # Their geometry (illustration and perception roles only: nothing collides with it) is
+    # registered only when something sees it, Meshcat or the rendered cameras: SceneGraph
+    # pulls every source's poses at each plant step, two Python callbacks per tick for no one.
     rig = true_rig(scenario)
     p_ClCr = -rig.R_CrCl.T @ rig.p_CrCl
+    seen = scene_graph if meshcat is not None or scenario.cameras.kind != "pinhole" else None
     target_motion = builder.AddNamedSystem(
-        "target_motion", TargetMotion(scene_graph, scenario.target, seed=scenario.seed)
+        "target_motion", TargetMotion(seen, scenario.target, seed=scenario.seed)
     )
-    rig_motion = builder.AddNamedSystem("rig_motion",
-                                        RigMotion(scene_graph, scenario.cameras, p_ClCr))
-    builder.Connect(target_motion.GetOutputPort("geometry_pose"),
-                    scene_graph.get_source_pose_port(target_motion.source_id()))
-    builder.Connect(rig_motion.GetOutputPort("geometry_pose"),
-                    scene_graph.get_source_pose_port(rig_motion.source_id()))
+    rig_motion = builder.AddNamedSystem("rig_motion", RigMotion(seen, scenario.cameras, p_ClCr))
+    if seen is not None:
+        builder.Connect(target_motion.GetOutputPort("geometry_pose"),
+                        scene_graph.get_source_pose_port(target_motion.source_id()))
+        builder.Connect(rig_motion.GetOutputPort("geometry_pose"),
+                        scene_graph.get_source_pose_port(rig_motion.source_id()))
 
     # The red marker on the tool: what the cameras see of the end-effector.
     marker_body = plant.GetBodyByName(tx90.MARKER_FRAME, model)
