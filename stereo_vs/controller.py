@@ -141,6 +141,27 @@ def ekf_pixel_std_px(scenario: Scenario) -> float:
                e.ekf_pixel_std_per_noise_px * scenario.cameras.pixel_noise_std_px)
 
 
+def ekf_history_s(scenario: Scenario) -> float:
+    """How far back [s] the EKFs keep their ``(t, x, P)`` ring buffer:
+    ``controller.estimation.ekf_history_s``, or (0) what it must cover, derived.
+
+    A frame exposed at t_c is published ``cameras.latency_s`` later and read on the next
+    controller tick, so it is applied ``latency_s + controller.period_s`` after its capture
+    time (a stereo pair is two such frames). The margin, one camera period and one more
+    tick, covers a frame that reaches the controller late, as from a real tracker that
+    processes one frame while the next is exposed (``deploy``); a frame older than the
+    history is dropped and counted (``estimate_status``'s ``dropped_count``).
+    """
+    c, h = scenario.cameras, scenario.controller.period_s
+    explicit = scenario.controller.estimation.ekf_history_s
+    if explicit == 0.0:
+        return c.latency_s + c.period_s + 2.0 * h
+    if explicit < h:
+        raise ScenarioError(f"controller.estimation.ekf_history_s = {explicit}: 0 (derived) "
+                            f"or at least controller.period_s = {h} s")
+    return explicit
+
+
 def virtual_camera(scenario: Scenario) -> vc.VirtualCamera:
     """The user-defined virtual composite camera, checked against its workspace box.
 
@@ -238,7 +259,8 @@ def controller_elements(scenario: Scenario):
             jump_level_ratio=e.orientation_jump_level_ratio),
         estimators={m: estimator_step.EstimatorParams(
             rig, m, period_s=h, q_jerk=e.ekf_q_jerk, pixel_std_px=ekf_pixel_std_px(scenario),
-            gate_probability=e.ekf_gate_probability, use_encoders=(m == "end_effector"),
+            gate_probability=e.ekf_gate_probability, history_s=ekf_history_s(scenario),
+            use_encoders=(m == "end_effector"),
             encoder_model=EncoderModel(position_random_walk=e.ekf_encoder_position_random_walk),
             domain=camera,
         ) for m in measurement.MARKERS},

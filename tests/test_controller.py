@@ -77,3 +77,17 @@ def test_an_unsafe_virtual_camera_is_refused_at_construction():
     with pytest.raises(ScenarioError, match="unsafe") as info:
         virtual_camera(s)
     assert isinstance(info.value.__cause__, UnsafeVirtualCameraError)
+
+
+def test_the_ekf_history_is_derived_from_the_cameras_unless_set():
+    from stereo_vs.controller import controller_elements
+    # Derived: a frame is applied latency + one tick after its exposure; one camera period
+    # and one more tick of margin (ekf_history_s).
+    s = load_scenario(None, ["cameras.period_s=0.033", "cameras.latency_s=0.01"])
+    for params in controller_elements(s)[0].estimators.values():
+        assert params.history_s == pytest.approx(0.01 + 0.033 + 0.002)
+        assert params.slots == 46  # 45 ticks back, and the current one
+    explicit = load_scenario(None, ["controller.estimation.ekf_history_s=0.1"])
+    assert all(p.slots == 101 for p in controller_elements(explicit)[0].estimators.values())
+    with pytest.raises(ScenarioError, match="ekf_history_s"):
+        controller_elements(load_scenario(None, ["controller.estimation.ekf_history_s=0.0005"]))
