@@ -91,7 +91,10 @@ class MarkerPosition(LeafSystem):
         self._poses = self.DeclareAbstractInputPort(
             "body_poses", plant.get_body_poses_output_port().Allocate()
         )
-        self.DeclareVectorOutputPort("p_W", 3, self._calc)
+        # Only the poses: not invalidated (nor its dependents notified) by every tick's
+        # time and state changes as an all-sources output would be.
+        self.DeclareVectorOutputPort("p_W", 3, self._calc,
+                                     prerequisites_of_calc={self._poses.ticket()})
 
     def _calc(self, context, output):
         X_WBody = self._poses.Eval(context)[self._index]
@@ -116,7 +119,8 @@ class TrueOrientation(LeafSystem):
         super().__init__()
         self._R_WB = X_WB.rotation()
         self._X_WCl = self.DeclareAbstractInputPort("X_WCl", AbstractValue.Make(RigidTransform()))
-        self.DeclareVectorOutputPort("R_ClB", 9, self._calc)
+        self.DeclareVectorOutputPort("R_ClB", 9, self._calc,
+                                     prerequisites_of_calc={self._X_WCl.ticket()})
 
     def _calc(self, context, output):
         R_WCl = self._X_WCl.Eval(context).rotation()

@@ -116,7 +116,13 @@ class ClearanceMonitor(LeafSystem):
         self._query = self.DeclareAbstractInputPort("query_object",
                                                     AbstractValue.Make(QueryObject()))
         self._q = self.DeclareVectorInputPort("q", plant.num_positions(model))
-        self.DeclareVectorOutputPort("clearance", len(CLEARANCE_NAMES), self._calc)
+        # Only its inputs, not all sources (every tick's time and state changes would
+        # invalidate it and notify its dependents). The QueryObject's value never changes
+        # (SceneGraph computes the poses when queried) and the arm's geometry moves with q
+        # only (the obstacles and the table are welded): q is what invalidates it.
+        self.DeclareVectorOutputPort("clearance", len(CLEARANCE_NAMES), self._calc,
+                                     prerequisites_of_calc={self._query.ticket(),
+                                                            self._q.ticket()})
 
     def _pair_kind(self, id_A, id_B) -> int:
         """Which minimum a geometry pair enters (_IGNORED, _SELF or _OBSTACLE)."""

@@ -28,7 +28,9 @@ class MarkerOcclusion(LeafSystem):
         super().__init__()
         self._intervals = [tuple(float(x) for x in interval) for interval in intervals]
         self._p_W = self.DeclareVectorInputPort("p_W", 3)
-        self.DeclareVectorOutputPort("p_W_visible", 3, self._calc_visible)
+        self.DeclareVectorOutputPort("p_W_visible", 3, self._calc_visible,
+                                     prerequisites_of_calc={self.time_ticket(),
+                                                            self._p_W.ticket()})
 
     def _calc_visible(self, context, output: BasicVector):
         if trajectories.hidden(context.get_time(), self._intervals):
