@@ -141,3 +141,18 @@ def test_truth_clearance_equals_the_all_pairs_query_as_the_arm_moves():
                     obstacle_d.append(pair.distance)
         assert clearance[0] == min(obstacle_d) < np.inf
         assert clearance[1] == min(self_d)
+
+
+@pytest.mark.parametrize("kind", ["pinhole", "rendered"])
+def test_the_cube_and_rig_geometry_exist_only_where_they_are_seen(kind):
+    # Rendered cameras see them (and so would Meshcat); pinhole cameras project the points.
+    station = make_station(load_scenario("tx90_circle", [f"cameras.kind={kind}", *SMALL_CAMERAS]))
+    inspector = station.scene_graph.model_inspector()
+    names = {inspector.GetName(g) for g in inspector.GetAllGeometryIds()}
+    seen = kind == "rendered"
+    assert {"target_cube", "camera_left", "rig_bar"} <= names if seen else not (
+        {"target_cube", "camera_left", "rig_bar"} & names)
+    assert (station.rig_motion.frame_id() is not None) == seen
+    # The truth the loggers read is there either way.
+    context = station.diagram.CreateDefaultContext()
+    assert np.all(np.isfinite(station.diagram.GetOutputPort("truth.p_W_target").Eval(context)))
