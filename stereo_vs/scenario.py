@@ -436,13 +436,13 @@ class EstimationConfig:
     # before). 5/3 keeps the shipped 0.5 px at the shipped 0.3 px noise (docs/tuning.md).
     ekf_pixel_std_per_noise_px: float = num(5.0 / 3.0, "", "[0, 100]")
     ekf_gate_probability: float = num(0.999, "", "[0.5, 0.999999]")
+    # The end-effector EKF predicts from the encoders; its position offset random walk
+    # stands for the error of R_ClB hat times the arm's speed (EncoderModel).
+    ekf_encoder_position_random_walk: float = num(1e-4, "m^2/s", "[1e-09, 1]")
     # How far back the EKFs keep (t, x, P) to apply a frame at its capture time; a frame
     # older than this is dropped (estimate_status dropped_count). 0: derived from the
     # cameras, cameras.latency_s + cameras.period_s + 2 controller ticks (controller.py).
     ekf_history_s: float = num(0.0, "s", "[0, 10]")
-    # The end-effector EKF predicts from the encoders; its position offset random walk
-    # stands for the error of R_ClB hat times the arm's speed (EncoderModel).
-    ekf_encoder_position_random_walk: float = num(1e-4, "m^2/s", "[1e-09, 1]")
     orientation_window: int = num(60, "pairs", "[3, 100000]")  # pairs in the Kabsch window
     orientation_min_spread_m: float = num(0.05, "m", "[0, 10]")
     orientation_residual_jump_m: float = num(0.03, "m", "[0.0001, 10]")
