@@ -79,6 +79,7 @@ controller:
     ekf_pixel_std_px: 0.7
     ekf_pixel_std_per_noise_px: 2.0
     ekf_gate_probability: 0.995
+    ekf_encoder_prediction: residual
     orientation_window: 40
     orientation_min_spread_m: 0.03
     orientation_residual_jump_m: 0.04

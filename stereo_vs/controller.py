@@ -236,6 +236,8 @@ def controller_elements(scenario: Scenario):
         estimators={m: estimator_step.EstimatorParams(
             rig, m, period_s=h, q_jerk=e.ekf_q_jerk, pixel_std_px=ekf_pixel_std_px(scenario),
             gate_probability=e.ekf_gate_probability, use_encoders=(m == "end_effector"),
+            encoder_residual=(e.ekf_encoder_prediction == "residual" or (
+                e.ekf_encoder_prediction == "verified" and c.orientation == "prior")),
             encoder_model=EncoderModel(position_random_walk=e.ekf_encoder_position_random_walk),
         ) for m in measurement.MARKERS},
         desired_offset_B=(np.asarray(c.desired_offset_B, float)

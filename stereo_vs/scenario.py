@@ -44,6 +44,7 @@ CAMERA_KINDS = ("pinhole", "rendered")
 CONTROLLER_BUILDS = ("diagram", "fused")
 ORIENTATION_JUMP_TESTS = ("increment", "absolute")
 ORIENTATION_MODES = ("prior", "online")
+EKF_ENCODER_PREDICTIONS = ("verified", "driven", "residual")
 TARGET_KINDS = ("static", "circle", "waypoints", "random_path", "sliders")
 OBSTACLE_SHAPES = ("box", "sphere", "cylinder")
 OBSTACLE_SIZE_VALUES = {"box": 3, "sphere": 1, "cylinder": 2}
@@ -439,6 +440,14 @@ class EstimationConfig:
     # The end-effector EKF predicts from the encoders; its position offset random walk
     # stands for the error of R_ClB hat times the arm's speed (EncoderModel).
     ekf_encoder_position_random_walk: float = num(1e-4, "m^2/s", "[1e-09, 1]")
+    # How the end-effector EKF uses the encoders (stereo_vs/control/estimator_step.py,
+    # encoder_residual): "driven", they drive its state (p += R_ClB hat dp_B, v = R_ClB hat
+    # v_B); "residual", they are a known input and the filter estimates from the frames the
+    # motion R_ClB hat times the encoders does not explain; "verified", driven with
+    # controller.orientation online (R_ClB hat checked by the Kabsch fit), residual with the
+    # prior kept (unverified), for every method alike (docs/tuning.md, "Why the prior R_ClB
+    # costs what it costs").
+    ekf_encoder_prediction: str = choice("verified", EKF_ENCODER_PREDICTIONS)
     orientation_window: int = num(60, "pairs", "[3, 100000]")  # pairs in the Kabsch window
     orientation_min_spread_m: float = num(0.05, "m", "[0, 10]")
     orientation_residual_jump_m: float = num(0.03, "m", "[0.0001, 10]")

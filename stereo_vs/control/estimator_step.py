@@ -88,6 +88,13 @@ class EstimatorParams:
     coast_after_s: float = 0.1
     coast_rate_stds: tuple[float, float] = (1.0, 10.0)
     max_pair_skew_s: float = 0.015
+    # With use_encoders: False, the encoders drive the state (p += R_ClB dp_B, v = R_ClB v_B,
+    # ekf.predict_with_encoders); True, they are a known input of the constant-acceleration
+    # model and the state's velocity and acceleration are the RESIDUAL motion the frames show
+    # beyond R_ClB hat times the encoders (p += R_ClB dp_B + v_res dt + ...; the outputs are
+    # v_res + R_ClB v_B, a_res + R_ClB a_B): an R_ClB hat off by an angle leaves a residual
+    # the frames estimate, where the driven state would carry the rotated velocity.
+    encoder_residual: bool = False
 
     def __post_init__(self):
         measurement.port_name(self.marker)  # raises on an unknown marker
@@ -148,6 +155,11 @@ def step(p: EstimatorParams, state: dict, pixels, encoders, now: float) -> dict:
         meta[_FIRST_TICK] = now
     if meta[_INITIALISED]:
         _predict_to(p, now, meta, history, encoders)
+    known = None  # encoder_residual: the encoders' velocity and acceleration in Cl
+    if p.encoder_residual and encoders is not None:
+        a_B = ((encoders[1] - meta[_V_B_PREVIOUS]) / p.period_s if meta[_HAVE_ENCODERS]
+               else np.zeros(3))
+        known = (encoders[2] @ encoders[1], encoders[2] @ a_B)
     if encoders is not None:
         meta[_P_B_PREVIOUS], meta[_V_B_PREVIOUS] = encoders[0], encoders[1]
     meta[_HAVE_ENCODERS] = float(encoders is not None)  # a gap restarts the differences
@@ -155,7 +167,7 @@ def step(p: EstimatorParams, state: dict, pixels, encoders, now: float) -> dict:
     capture_times = pixels[_CAPTURE_TIME_ENTRIES]
     if capture_times[0] != meta[_CAPTURE_LEFT] or capture_times[1] != meta[_CAPTURE_RIGHT]:
         _measure(p, now, pixels, meta, history, encoders)
-    _write_outputs(p, now, meta, history, state)
+    _write_outputs(p, now, meta, history, state, known)
     return state
 
 
@@ -165,7 +177,10 @@ def _predict_to(p, now, meta, history, encoders):
     if dt < 0.0:  # the time went backwards: the history means nothing now
         _lose_lock(meta, history)
         return
-    if encoders is not None and meta[_HAVE_ENCODERS] and dt > 0.0:
+    if encoders is not None and meta[_HAVE_ENCODERS] and dt > 0.0 and p.encoder_residual:
+        x, P = ekf.predict(x, P, dt, p.q_jerk)  # the residual; the encoders' step is known
+        x[ekf.POSITION] += encoders[2] @ (encoders[0] - meta[_P_B_PREVIOUS])
+    elif encoders is not None and meta[_HAVE_ENCODERS] and dt > 0.0:
         p_B, v_B, R_ClB = encoders
         x, P = ekf.predict_with_encoders(
             x, P, dt, R_ClB @ (p_B - meta[_P_B_PREVIOUS]), R_ClB @ v_B,
@@ -258,7 +273,8 @@ def _apply(p, cameras, pixels, capture_time, meta, history):
     used = (0 in cameras, 1 in cameras)
     out = ekf.apply_at_capture_time(
         history, capture_time, np.concatenate(z), used, p.rig, p.pixel_var, p.q_jerk,
-        p.gate_probability, p.encoder_model if p.use_encoders else None,
+        p.gate_probability,
+        p.encoder_model if p.use_encoders and not p.encoder_residual else None,
     )
     if out.result is None or out.result.nis == math.inf:  # too old, or behind a camera
         meta[_DROPPED] += 1.0
@@ -288,7 +304,8 @@ def _initialise(p, now, pixels, capture_time, meta, history, encoders) -> bool:
     tri = triangulate_stereo(p.rig, pixels[0], pixels[1])
     if not tri.ok or capture_time < now - (p.slots - 1) * p.period_s:
         return False
-    v_Cl = encoders[2] @ encoders[1] if encoders is not None else None
+    v_Cl = (encoders[2] @ encoders[1] if encoders is not None and not p.encoder_residual
+            else None)  # encoder_residual: no residual motion yet
     x, P = ekf.initial_state(tri.p_Cl, p.rig, p.pixel_var, p.initial_velocity_std,
                              p.initial_acceleration_std, v_Cl=v_Cl)
     x, P = ekf.predict(x, P, now - capture_time, p.q_jerk)
@@ -301,7 +318,7 @@ def _initialise(p, now, pixels, capture_time, meta, history, encoders) -> bool:
     return True
 
 
-def _write_outputs(p, now, meta, history, state):
+def _write_outputs(p, now, meta, history, state, known=None):
     since = meta[_LAST_ACCEPTED] if meta[_LAST_ACCEPTED] > ekf.EMPTY_SLOT_TIME else None
     time_since = now - (since if since is not None else meta[_FIRST_TICK])
     position_std, valid = 0.0, 0.0
@@ -314,6 +331,9 @@ def _write_outputs(p, now, meta, history, state):
     state["p_Cl"][:] = x[ekf.POSITION]
     state["v_Cl"][:] = x[ekf.VELOCITY]
     state["a_Cl"][:] = x[ekf.ACCELERATION]
+    if known is not None and meta[_INITIALISED]:  # encoder_residual: residual + encoders
+        state["v_Cl"][:] += known[0]
+        state["a_Cl"][:] += known[1]
     # In STATUS_FIELDS order.
     state["estimate_status"][:] = (
         valid, time_since, meta[_ACCEPTED], meta[_REJECTED], meta[_REINITIALISED],
