@@ -246,24 +246,40 @@ def run_sweep(spec: SweepSpec, out, workers: int | None = None, scheduler: str |
     ``client``: an existing :class:`distributed.Client` to use (``workers`` and ``scheduler``
     are then ignored; the caller closes it).
     """
+    return run_sweeps([(spec, out)], workers, scheduler, retry_failed, progress, client)[0]
+
+
+def run_sweeps(jobs, workers: int | None = None, scheduler: str | None = None,
+               retry_failed: bool = False, progress: bool = True,
+               client=None) -> list[SweepSummary]:
+    """:func:`run_sweep` for several ``(spec, out)`` jobs on one client, all their cases
+    submitted at once (in job order, so the first jobs finish first), so no worker idles
+    between two specs; each job keeps its own folder (results, journal, resume) and summary.
+    Every job's cases are expanded before anything runs (a bad spec fails them all)."""
     from tqdm import tqdm
 
-    cases = expand_cases(spec)  # every scenario loaded: a bad key fails here, before any work
-    store = ResultsStore(out)
-    (store.out / "spec.yaml").write_text(_spec_yaml(spec))
-    todo = [c for c in cases if c.case_hash not in store.rows
-            or (retry_failed and store.rows[c.case_hash]["error"] is not None)]
-    failed = 0
-    failed_before = sum(store.rows[c.case_hash]["error"] is not None for c in cases
-                        if c.case_hash in store.rows and c not in todo)
+    plans = []  # (spec, cases, store, todo, failed before this run)
+    for spec, out in jobs:
+        cases = expand_cases(spec)  # every scenario loaded: a bad key fails here
+        store = ResultsStore(out)
+        todo = [c for c in cases if c.case_hash not in store.rows
+                or (retry_failed and store.rows[c.case_hash]["error"] is not None)]
+        failed_before = sum(store.rows[c.case_hash]["error"] is not None for c in cases
+                            if c.case_hash in store.rows and c not in todo)
+        plans.append((spec, cases, store, todo, failed_before))
+    for spec, _, store, _, _ in plans:
+        (store.out / "spec.yaml").write_text(_spec_yaml(spec))
+    failed = [0] * len(plans)
+    ends = [None] * len(plans)
     start = time.perf_counter()
-    if todo:
+    total = sum(len(plan[1]) for plan in plans)
+    if any(plan[3] for plan in plans):
         own = client is None
         cluster = None
         if own:
             client, cluster = _client(workers, scheduler)
-        bar = tqdm(total=len(cases), initial=len(cases) - len(todo), unit="case",
-                   file=sys.stderr, disable=not progress, desc="sweep")
+        bar = tqdm(total=total, initial=total - sum(len(plan[3]) for plan in plans),
+                   unit="case", file=sys.stderr, disable=not progress, desc="sweep")
         try:
             try:
                 client.run(_warm_up)
@@ -272,33 +288,41 @@ def run_sweep(spec: SweepSpec, out, workers: int | None = None, scheduler: str |
                                  f"{type(e).__name__}: {' '.join(str(e).split())}") from e
             from distributed import as_completed
 
-            futures = {client.submit(run_case, c.scenario_yaml, spec.timeout_s,
-                                     key=f"case-{c.case_hash}", pure=False): c for c in todo}
+            futures = {}
+            for k, (spec, _, _, todo, _) in enumerate(plans):
+                for c in todo:
+                    futures[client.submit(run_case, c.scenario_yaml, spec.timeout_s,
+                                          key=f"case-{c.case_hash}", pure=False)] = (k, c)
             start = time.perf_counter()
             for future in as_completed(futures):
-                case = futures[future]
+                k, case = futures[future]
+                spec, cases, store = plans[k][:3]
                 if future.status == "finished":
                     outcome = future.result()
                 else:  # the worker died (KilledWorker), the task was lost or cancelled
                     outcome = _lost_case(future)
                 store.add(case_row(case, outcome))
-                failed += outcome["error"] is not None
-                bar.set_postfix(failed=failed_before + failed,
+                failed[k] += outcome["error"] is not None
+                ends[k] = time.perf_counter()
+                bar.set_postfix(failed=sum(p[4] for p in plans) + sum(failed),
                                 remaining=bar.total - bar.n - 1, refresh=False)
                 bar.update(1)
                 store.write_parquet(cases, spec)
                 future.release()
         finally:
             bar.close()
-            store.write_parquet(cases, spec, force=True)
+            for spec, cases, store, _, _ in plans:
+                store.write_parquet(cases, spec, force=True)
             if own:
                 client.close()
                 if cluster is not None:
                     cluster.close()
     else:
-        store.write_parquet(cases, spec, force=True)
-    return SweepSummary(len(cases), len(cases) - len(todo), len(todo), failed,
-                        time.perf_counter() - start)
+        for spec, cases, store, _, _ in plans:
+            store.write_parquet(cases, spec, force=True)
+    return [SweepSummary(len(cases), len(cases) - len(todo), len(todo), failed[k],
+                         ends[k] - start if ends[k] is not None else 0.0)
+            for k, (_, cases, _, todo, _) in enumerate(plans)]
 
 
 def _lost_case(future) -> dict:
