@@ -16,8 +16,13 @@ shipped one, chosen once on the nominal case: docs/tuning.md), on:
   the RMS over the last ``CIRCLE_WINDOW_S`` (from 1 s after the move: the online estimator's
   refit, about 1.1 s, is mostly over, and a kept prior is now off by another angle than the
   one set: ``orientation_estimate_error_deg`` says by how much);
+
+  every method and orientation with seeds 1-3 on the headline and the nominal case; on the
+  one-knob conditions seed 1 only and without paper_kinematic (``Plan.knob_methods``);
 - a static-target reach (Remark 3, "no local minima") from ``REACH_STARTS`` seeded random
-  start postures (:func:`reach_starts`), the rig fixed, ``REACH_DURATION_S`` each. A run
+  start postures (:func:`reach_starts`), every method with the prior R_ClB (10 deg off; with
+  ``online`` the start-up identification would move the arm from its start first), the rig
+  fixed, ``REACH_DURATION_S`` each. A run
   "stops short" when the RMS task error over its last ``REACH_WINDOW_S`` is above
   ``SHORT_MM`` (the scenario's converged bound) although it ran to the end without a
   non-finite value: the arm settled, or wandered, away from the target.
@@ -26,9 +31,13 @@ Success of a case is the sweep's (:func:`stereo_vs.sweep.engine.success`): conve
 RMS below 10 mm), no non-finite value, no contact. Writes ``benchmarks/results/
 compare_methods.json`` (the tables, the gains, the settings) and ``.parquet`` (every row),
 and GENERATES ``docs/benchmarks.md`` with its PNGs beside it (``docs/benchmarks_*.png``).
-The sweeps themselves go to ``--out`` (resumable: a rerun runs only the missing cases; after
-a change of the code, use a new folder). ``--quick``: 2 methods, 1 seed, short runs, into
-a temporary folder unless ``--out`` / ``--docs`` are given (a smoke test of the machinery).
+Budget: a 4 s circle case costs about 12 s of CPU, a 2 s reach case about 7 s; on the shared
+2-core machine (load 6-9, the runs at nice 5) a case took about 3x its CPU time in wall, so
+the full run (232 cases) takes about an hour on 2 workers; the full grid (every method, 3
+seeds on every condition, both orientations in the reach: 530 cases) would take about
+2.5 hours. The sweeps themselves go to ``--out`` (resumable: a rerun runs only the missing
+cases; after a change of the code, use a new folder). ``--quick``: 2 methods, 1 seed, short
+runs, into a temporary folder unless ``--out`` / ``--docs`` are given (a smoke test).
 """
 
 from __future__ import annotations
@@ -58,7 +67,7 @@ CIRCLE_DURATION_S = 4.0
 CIRCLE_WINDOW_S = 0.5
 REACH_STARTS = 20
 REACH_SEED = 7  # the start postures' generator
-REACH_DURATION_S = 2.5
+REACH_DURATION_S = 2.0
 REACH_WINDOW_S = 0.5
 SHORT_MM = 10.0
 #: The start postures' J1-J3 box [deg] (low, high).
@@ -102,7 +111,12 @@ class Plan:
 
     methods: tuple = METHODS
     orientations: tuple = ORIENTATIONS
-    seeds: tuple = SEEDS
+    seeds: tuple = SEEDS  # the headline and the nominal case
+    # The one-knob conditions (the budget: module docstring): paper_kinematic left out (its
+    # loop coincides with pbvs's and stacked_ibvs's within 0.1 mm: docs/tuning.md), seed 1.
+    knob_methods: tuple = ("paper", "stacked_ibvs", "pbvs", "broyden")
+    knob_seeds: tuple = (1,)
+    reach_orientations: tuple = ("prior",)  # no start-up identification moving the start
     circle_duration_s: float = CIRCLE_DURATION_S
     circle_window_s: float = CIRCLE_WINDOW_S
     knobs: tuple = KNOBS
@@ -111,10 +125,15 @@ class Plan:
     reach_window_s: float = REACH_WINDOW_S
 
 
-QUICK = Plan(methods=("paper", "pbvs"), seeds=(1,), circle_duration_s=1.0,
+QUICK = Plan(methods=("paper", "pbvs"), seeds=(1,), knob_methods=("paper", "pbvs"),
+             circle_duration_s=1.0,
              circle_window_s=0.5, knobs=(dataclasses.replace(KNOBS[0], values=(0.3, 1.0),
                                                              shown=("0.3", "1")),),
              reach_starts=1, reach_duration_s=1.0, reach_window_s=0.5)
+
+
+#: The conditions every method runs with every seed.
+FULL_CONDITIONS = ("headline", "nominal")
 
 
 def conditions(plan: Plan) -> list[tuple[str, dict]]:
@@ -134,9 +153,8 @@ def condition_name(knob: Knob, shown: str) -> str:
     return f"{tail}__{value}"
 
 
-def method_axes(plan: Plan) -> dict:
-    return {"controller.method": list(plan.methods),
-            "controller.orientation": list(plan.orientations)}
+def method_axes(methods, orientations) -> dict:
+    return {"controller.method": list(methods), "controller.orientation": list(orientations)}
 
 
 def _rig_poses_yaml(poses) -> str:
@@ -157,11 +175,13 @@ def circle_spec(name: str, overrides: dict, plan: Plan):
     rig = _rig_poses_yaml([first, dc.replace(second, time_s=RIG_MOVE_S)])
     return SweepSpec(
         description=f"compare_methods: {BASE}, {name}", base=BASE,
-        duration_s=plan.circle_duration_s, seeds=list(plan.seeds), timeout_s=TIMEOUT_S,
+        duration_s=plan.circle_duration_s, timeout_s=TIMEOUT_S,
+        seeds=list(plan.seeds if name in FULL_CONDITIONS else plan.knob_seeds),
         overrides={**overrides, "cameras.rig_poses": rig,
                    "evaluation.perturbation_times_s": f"[{RIG_MOVE_S}]",
                    "evaluation.window_s": plan.circle_window_s},
-        axes=method_axes(plan))
+        axes=method_axes(plan.methods if name in FULL_CONDITIONS else plan.knob_methods,
+                         plan.orientations))
 
 
 def reach_starts(n: int, seed: int = REACH_SEED) -> list[list[float]]:
@@ -225,7 +245,8 @@ def reach_spec(plan: Plan):
                    "target.static_position": json.dumps(list(scenario.target.circle.center)),
                    "cameras.rig_poses": rig, "evaluation.perturbation_times_s": "[]",
                    "evaluation.window_s": plan.reach_window_s},
-        axes={**method_axes(plan), "robot.q_initial_deg": starts})
+        axes={**method_axes(plan.methods, plan.reach_orientations),
+              "robot.q_initial_deg": starts})
 
 
 def jobs(plan: Plan, out: Path) -> list[tuple[str, object, Path]]:
@@ -274,9 +295,11 @@ def _median(rows, key):
 
 
 def _by_method(rows: list[dict], plan: Plan) -> dict:
+    """Per method/orientation that ran."""
+    present = {(r["controller.method"], r["controller.orientation"]) for r in rows}
     return {f"{m}/{o}": stats([r for r in rows if r["controller.method"] == m
                                 and r["controller.orientation"] == o])
-            for m in plan.methods for o in plan.orientations}
+            for m in plan.methods for o in plan.orientations if (m, o) in present}
 
 
 def reach_stats(rows: list[dict]) -> dict:
@@ -290,7 +313,9 @@ def reach_stats(rows: list[dict]) -> dict:
             "median_final_mm": float(np.median(finals)) if finals.size else None,
             "max_final_mm": float(finals.max()) if finals.size else None,
             "settling_median_s": _median(ran, "settling_time_s"),
-            "short_starts": [r["robot.q_initial_deg"] for r in short]}
+            "short_starts": [r["robot.q_initial_deg"] for r in short],
+            "points": [(r.get("max_task_error_mm"), r.get("final_task_error_mm"))
+                       for r in ran]}
 
 
 def gains(plan: Plan) -> dict:
@@ -323,7 +348,7 @@ def summarise(plan: Plan, out: Path) -> dict:
         rows = _rows(out / "reach")
         reach = {f"{m}/{o}": reach_stats([r for r in rows if r["controller.method"] == m
                                           and r["controller.orientation"] == o])
-                 for m in plan.methods for o in plan.orientations}
+                 for m in plan.methods for o in plan.reach_orientations}
     return {"plan": dataclasses.asdict(plan), "nominal": NOMINAL, "headline": HEADLINE,
             "short_mm": SHORT_MM, "gains": gains(plan), "circle": circle, "reach": reach,
             "reach_starts_deg": reach_starts(plan.reach_starts)}
@@ -369,6 +394,8 @@ def knob_table(summary: dict, plan: Plan, knob: Knob) -> list[str]:
     lines = ["| method | R_ClB | " + " | ".join(f"{knob.label} {v}" for v in knob.shown) + " |",
              "|---|---|" + "---|" * len(names)]
     for m, o in _rows_of(plan):
+        if m not in plan.knob_methods:
+            continue
         cells = [_cell(summary["circle"].get(n, {}).get(f"{m}/{o}")) for n in names]
         lines.append(f"| {m} | {o} | " + " | ".join(cells) + " |")
     return lines
@@ -394,7 +421,7 @@ def headline_table(summary: dict, plan: Plan) -> list[str]:
 def reach_table(summary: dict, plan: Plan) -> list[str]:
     lines = ["| method | R_ClB | reached | stopped short | failed | final error median / "
              "max [mm] | settling median [s] |", "|---|---|---|---|---|---|---|"]
-    for m, o in _rows_of(plan):
+    for m, o in [(m, o) for m in plan.methods for o in plan.reach_orientations]:
         s = summary["reach"].get(f"{m}/{o}")
         if not s:
             continue
@@ -438,9 +465,36 @@ def plot_knobs(summary: dict, plan: Plan, docs: Path) -> list[str]:
     return names
 
 
+def plot_reach(summary: dict, docs: Path) -> str | None:
+    """Each reach run's final task error against its largest one (the start's distance)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    if not summary["reach"]:
+        return None
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for key, s in summary["reach"].items():
+        points = np.array([p for p in s["points"] if None not in p], float).reshape(-1, 2)
+        ax.scatter(points[:, 0], points[:, 1], s=14, label=key)
+    ax.axhline(SHORT_MM, color="grey", lw=0.8, ls="--")
+    ax.set_yscale("log")
+    ax.set_xlabel("largest task error of the run [mm] (its start's distance)")
+    ax.set_ylabel("final task error [mm]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    name = "benchmarks_reach.png"
+    fig.savefig(docs / name, dpi=90)
+    plt.close(fig)
+    return name
+
+
 def write_docs(summary: dict, plan: Plan, docs: Path, command: str, timing: dict | None):
     docs.mkdir(parents=True, exist_ok=True)
     pngs = plot_knobs(summary, plan, docs)
+    reach_png = plot_reach(summary, docs)
     g = summary["gains"]
     lines = [
         "# Benchmarks: the paper's method against the classical ones",
@@ -464,6 +518,12 @@ def write_docs(summary: dict, plan: Plan, docs: Path, command: str, timing: dict
         "after the rig move, where a kept prior is off by another angle than the one set: the "
         "headline table gives it). "
         "Success = converged (steady RMS < 10 mm), no non-finite value, no contact.",
+        f"- Seeds: {', '.join(map(str, plan.seeds))} on the headline and the nominal case "
+        f"(every method); seed {', '.join(map(str, plan.knob_seeds))} on the one-knob "
+        f"conditions, for {', '.join(plan.knob_methods)} (the compute budget: "
+        "benchmarks/compare_methods.py's docstring; paper_kinematic's loop coincides with "
+        "pbvs's within 0.1 mm in docs/tuning.md). The knob tables' first column is the "
+        "nominal case (all its seeds).",
         "- One knob at a time around the nominal case (pixel noise 0.3 px, focal error 0, "
         "principal point offset (0, 0) px on both cameras, prior R_ClB 10 deg off about "
         "(1, 1, 0), latency 0); the headline condition sets 1 px, 15 %, (20, 20) px and "
@@ -490,7 +550,9 @@ def write_docs(summary: dict, plan: Plan, docs: Path, command: str, timing: dict
     lines += [
         "## Static-target reach (Remark 3: no local minima)",
         "",
-        f"{plan.reach_starts} start postures drawn once (seeded, "
+        f"{plan.reach_starts} start postures drawn once (seeded, R_ClB "
+        f"{'/'.join(plan.reach_orientations)}: the online start-up identification would first "
+        "move the arm about its start; "
         f"`compare_methods.reach_starts`: J1-J3 uniform in {REACH_BOX_DEG[0]} .. "
         f"{REACH_BOX_DEG[1]} deg, the marker 0.15-0.45 m from the target and in view), "
         "the target still at the "
@@ -502,6 +564,8 @@ def write_docs(summary: dict, plan: Plan, docs: Path, command: str, timing: dict
         *reach_table(summary, plan),
         "",
     ]
+    if reach_png:
+        lines += [f"![final against largest task error of each reach run]({reach_png})", ""]
     if timing:
         lines += ["## Cost", "",
                   f"{timing['workers']} workers, {timing['wall_s'] / 60:.1f} min wall for the "
