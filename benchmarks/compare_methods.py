@@ -20,9 +20,9 @@ shipped one, chosen once on the nominal case: docs/tuning.md), on:
   every method and orientation with seeds 1-3 on the headline and the nominal case; on the
   one-knob conditions seed 1 only and without paper_kinematic (``Plan.knob_methods``);
 - a static-target reach (Remark 3, "no local minima") from ``REACH_STARTS`` seeded random
-  start postures (:func:`reach_starts`), every method with the prior R_ClB (10 deg off; with
-  ``online`` the start-up identification would move the arm from its start first), the rig
-  fixed, ``REACH_DURATION_S`` each. A run
+  start postures (:func:`reach_starts`), every method with an image Jacobian (pbvs has none:
+  J = I) with the prior R_ClB (10 deg off; with ``online`` the start-up identification would
+  move the arm from its start first), the rig fixed, ``REACH_DURATION_S`` each. A run
   "stops short" when the RMS task error over its last ``REACH_WINDOW_S`` is above
   ``SHORT_MM`` (the scenario's converged bound) although it ran to the end without a
   non-finite value: the arm settled, or wandered, away from the target.
@@ -31,9 +31,9 @@ Success of a case is the sweep's (:func:`stereo_vs.sweep.engine.success`): conve
 RMS below 10 mm), no non-finite value, no contact. Writes ``benchmarks/results/
 compare_methods.json`` (the tables, the gains, the settings) and ``.parquet`` (every row),
 and GENERATES ``docs/benchmarks.md`` with its PNGs beside it (``docs/benchmarks_*.png``).
-Budget: a 4 s circle case costs about 12 s of CPU, a 2 s reach case about 7 s; on the shared
+Budget: a 4 s circle case costs about 12 s of CPU, a 1.5 s reach case about 5 s; on the shared
 2-core machine (load 6-9, the runs at nice 5) a case took about 3x its CPU time in wall, so
-the full run (214 cases) takes about an hour on 2 workers; the full grid (every method, 3
+the full run (194 cases) takes about an hour on 2 workers; the full grid (every method, 3
 seeds on every condition, both orientations in the reach: 530 cases) would take about
 2.5 hours. The sweeps themselves go to ``--out`` (resumable: a rerun runs only the missing
 cases; after a change of the code, use a new folder). ``--quick``: 2 methods, 1 seed, short
@@ -67,7 +67,7 @@ CIRCLE_DURATION_S = 4.0
 CIRCLE_WINDOW_S = 0.5
 REACH_STARTS = 20
 REACH_SEED = 7  # the start postures' generator
-REACH_DURATION_S = 2.0
+REACH_DURATION_S = 1.5
 REACH_WINDOW_S = 0.5
 SHORT_MM = 10.0
 #: The start postures' J1-J3 box [deg] (low, high).
@@ -120,6 +120,8 @@ class Plan:
     knob_methods: tuple = ("paper", "pbvs", "broyden")
     knob_seeds: tuple = (1,)
     reach_orientations: tuple = ("prior",)  # no start-up identification moving the start
+    # Remark 3 is about the image Jacobian: pbvs has none (J = I), so no local minimum.
+    reach_methods: tuple = ("paper", "stacked_ibvs", "broyden", "paper_kinematic")
     circle_duration_s: float = CIRCLE_DURATION_S
     circle_window_s: float = CIRCLE_WINDOW_S
     knobs: tuple = KNOBS
@@ -129,6 +131,7 @@ class Plan:
 
 
 QUICK = Plan(methods=("paper", "pbvs"), seeds=(1,), knob_methods=("paper", "pbvs"),
+             reach_methods=("paper", "pbvs"),
              circle_duration_s=1.0,
              circle_window_s=0.5, knobs=(dataclasses.replace(KNOBS[0], values=(0.3, 1.0),
                                                              shown=("0.3", "1")),),
@@ -248,7 +251,7 @@ def reach_spec(plan: Plan):
                    "target.static_position": json.dumps(list(scenario.target.circle.center)),
                    "cameras.rig_poses": rig, "evaluation.perturbation_times_s": "[]",
                    "evaluation.window_s": plan.reach_window_s},
-        axes={**method_axes(plan.methods, plan.reach_orientations),
+        axes={**method_axes(plan.reach_methods, plan.reach_orientations),
               "robot.q_initial_deg": starts})
 
 
@@ -351,7 +354,7 @@ def summarise(plan: Plan, out: Path) -> dict:
         rows = _rows(out / "reach")
         reach = {f"{m}/{o}": reach_stats([r for r in rows if r["controller.method"] == m
                                           and r["controller.orientation"] == o])
-                 for m in plan.methods for o in plan.reach_orientations}
+                 for m in plan.reach_methods for o in plan.reach_orientations}
     return {"plan": dataclasses.asdict(plan), "nominal": NOMINAL, "headline": HEADLINE,
             "short_mm": SHORT_MM, "gains": gains(plan), "circle": circle, "reach": reach,
             "reach_starts_deg": reach_starts(plan.reach_starts)}
@@ -424,7 +427,7 @@ def headline_table(summary: dict, plan: Plan) -> list[str]:
 def reach_table(summary: dict, plan: Plan) -> list[str]:
     lines = ["| method | R_ClB | reached | stopped short | failed | final error median / "
              "max [mm] | settling median [s] |", "|---|---|---|---|---|---|---|"]
-    for m, o in [(m, o) for m in plan.methods for o in plan.reach_orientations]:
+    for m, o in [(m, o) for m in plan.reach_methods for o in plan.reach_orientations]:
         s = summary["reach"].get(f"{m}/{o}")
         if not s:
             continue
@@ -564,9 +567,10 @@ def write_docs(summary: dict, plan: Plan, docs: Path, command: str, timing: dict
     lines += [
         "## Static-target reach (Remark 3: no local minima)",
         "",
-        f"{plan.reach_starts} start postures drawn once (seeded, R_ClB "
-        f"{'/'.join(plan.reach_orientations)}: the online start-up identification would first "
-        "move the arm about its start; "
+        f"{', '.join(plan.reach_methods)} (the methods with an image Jacobian; pbvs's is "
+        f"the identity) from {plan.reach_starts} start postures drawn once (seeded; R_ClB "
+        f"{'/'.join(plan.reach_orientations)}, 10 deg off: the online start-up "
+        "identification would first move the arm about its start; "
         f"`compare_methods.reach_starts`: J1-J3 uniform in {REACH_BOX_DEG[0]} .. "
         f"{REACH_BOX_DEG[1]} deg, the marker 0.15-0.45 m from the target and in view), "
         "the target still at the "

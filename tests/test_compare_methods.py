@@ -47,7 +47,7 @@ def test_the_conditions_vary_one_knob_at_a_time_around_the_nominal_case():
 def test_the_comparison_runs_summarises_and_writes_its_docs(tmp_path):
     knob = dataclasses.replace(cm.KNOBS[3], values=(10.0, 45.0), shown=("10", "45"))
     plan = cm.Plan(methods=("paper", "pbvs"), orientations=("prior",), seeds=(1,),
-                   knob_methods=("paper", "pbvs"),
+                   knob_methods=("paper", "pbvs"), reach_methods=("paper", "pbvs"),
                    circle_duration_s=0.3, circle_window_s=0.2, knobs=(knob,), reach_starts=1,
                    reach_duration_s=0.3, reach_window_s=0.2)
     out, results, docs = tmp_path / "sweeps", tmp_path / "results", tmp_path / "docs"
