@@ -23,9 +23,10 @@ shipped one, chosen once on the nominal case: docs/tuning.md), on:
   start postures (:func:`reach_starts`), every method with an image Jacobian (pbvs has none:
   J = I) with the prior R_ClB (10 deg off; with ``online`` the start-up identification would
   move the arm from its start first), the rig fixed, ``REACH_DURATION_S`` each. A run
-  "stops short" when the RMS task error over its last ``REACH_WINDOW_S`` is above
-  ``SHORT_MM`` (the scenario's converged bound) although it ran to the end without a
-  non-finite value: the arm settled, or wandered, away from the target.
+  "stops short" when its final task error is above ``SHORT_MM`` (the scenario's converged
+  bound) although it ran to the end without a non-finite value; it is "unsettled" when the
+  RMS task error over its last ``REACH_WINDOW_S`` is above ``SHORT_MM`` (it may still have
+  been approaching).
 
 Success of a case is the sweep's (:func:`stereo_vs.sweep.engine.success`): converged (steady
 RMS below 10 mm), no non-finite value, no contact. Writes ``benchmarks/results/
@@ -311,10 +312,13 @@ def _by_method(rows: list[dict], plan: Plan) -> dict:
 def reach_stats(rows: list[dict]) -> dict:
     """Per start: the final and last-window errors; a run stops short (module docstring)."""
     ran = [r for r in rows if r["error"] is None and not r.get("nan_detected")]
-    short = [r for r in ran if r[STEADY] is None or r[STEADY] > SHORT_MM]
+    short = [r for r in ran if r.get("final_task_error_mm") is None
+             or r["final_task_error_mm"] > SHORT_MM]
+    unsettled = [r for r in ran if r[STEADY] is None or r[STEADY] > SHORT_MM]
     finals = np.array([r["final_task_error_mm"] for r in ran
                        if r.get("final_task_error_mm") is not None], float)
     return {"runs": len(rows), "reached": len(ran) - len(short), "short": len(short),
+            "unsettled": len(unsettled),
             "failed": len(rows) - len(ran),
             "median_final_mm": float(np.median(finals)) if finals.size else None,
             "max_final_mm": float(finals.max()) if finals.size else None,
@@ -425,8 +429,8 @@ def headline_table(summary: dict, plan: Plan) -> list[str]:
 
 
 def reach_table(summary: dict, plan: Plan) -> list[str]:
-    lines = ["| method | R_ClB | reached | stopped short | failed | final error median / "
-             "max [mm] | settling median [s] |", "|---|---|---|---|---|---|---|"]
+    lines = ["| method | R_ClB | reached | stopped short | unsettled | failed | final error "
+             "median / max [mm] | settling median [s] |", "|---|---|---|---|---|---|---|---|"]
     for m, o in [(m, o) for m in plan.reach_methods for o in plan.reach_orientations]:
         s = summary["reach"].get(f"{m}/{o}")
         if not s:
@@ -435,7 +439,7 @@ def reach_table(summary: dict, plan: Plan) -> list[str]:
                else f"{s['median_final_mm']:.1f} / {s['max_final_mm']:.1f}")
         settle = "-" if s["settling_median_s"] is None else f"{s['settling_median_s']:.2f}"
         lines.append(f"| {m} | {o} | {s['reached']}/{s['runs']} | {s['short']} | "
-                     f"{s['failed']} | {fin} | {settle} |")
+                     f"{s['unsettled']} | {s['failed']} | {fin} | {settle} |")
     return lines
 
 
@@ -450,7 +454,7 @@ def plot_knobs(summary: dict, plan: Plan, docs: Path) -> list[str]:
         conds = ["nominal"] + [condition_name(knob, shown) for shown in knob.shown[1:]]
         fig, axes = plt.subplots(1, len(plan.orientations), figsize=(10, 3.6), sharey=True)
         for ax, o in zip(np.atleast_1d(axes), plan.orientations, strict=True):
-            for m in plan.methods:
+            for m in plan.knob_methods:
                 med = [summary["circle"].get(c, {}).get(f"{m}/{o}", {}).get("median_mm")
                        for c in conds]
                 ax.plot(range(len(conds)), [math.nan if v is None else v for v in med],
@@ -575,9 +579,10 @@ def write_docs(summary: dict, plan: Plan, docs: Path, command: str, timing: dict
         f"{REACH_BOX_DEG[1]} deg, the marker 0.15-0.45 m from the target and in view), "
         "the target still at the "
         f"circle's centre, the rig fixed, {plan.reach_duration_s:g} s, nominal knowledge. A run "
-        f"**stops short** when its RMS task error over the last {plan.reach_window_s:g} s is "
-        f"above {SHORT_MM:g} mm although it ran to the end without a non-finite value; "
-        "\"failed\" = raised or went non-finite.",
+        f"**stops short** when its final task error is above {SHORT_MM:g} mm although it ran to "
+        "the end without a non-finite value; it is **unsettled** when its RMS task error over "
+        f"the last {plan.reach_window_s:g} s is above {SHORT_MM:g} mm (it may still have been "
+        "approaching); \"failed\" = raised or went non-finite.",
         "",
         *reach_table(summary, plan),
         "",
