@@ -309,6 +309,8 @@ def _initialise(p, now, pixels, capture_time, meta, history, encoders) -> bool:
     x, P = ekf.initial_state(tri.p_Cl, p.rig, p.pixel_var, p.initial_velocity_std,
                              p.initial_acceleration_std, v_Cl=v_Cl)
     x, P = ekf.predict(x, P, now - capture_time, p.q_jerk)
+    if p.encoder_residual and encoders is not None:  # the known motion since the capture
+        x[ekf.POSITION] += (now - capture_time) * (encoders[2] @ encoders[1])
     history.times[:] = ekf.EMPTY_SLOT_TIME
     head = int(meta[_HEAD])
     history.times[head], history.x[head], history.P[head] = now, x, P

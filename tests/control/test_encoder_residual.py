@@ -47,3 +47,22 @@ def test_a_rotated_prior_leaves_the_driven_velocity_rotated_and_the_residual_one
     else:
         assert errors[-300:, 1].max() < velocity_error_bound < rotated / 10
         assert errors[-300:, 0].max() < 2e-3  # [m]: no drift between the frames either
+
+
+def test_a_residual_filter_initialised_from_a_delayed_pair_starts_where_the_marker_is_now():
+    """With latency the pair is 25 ms old at (re)initialisation: the residual filter adds the
+    encoders' motion since the capture (the driven one predicts with the encoder velocity),
+    else the next frame's innovation reads that motion as a residual velocity (in closed loop
+    on tx90_circle with the prior kept: 349 mm after a rig move, 4.7 mm with it)."""
+    r = rig()
+    latency = 0.025
+    for residual in (False, True):
+        p = es.EstimatorParams(r, "end_effector", q_jerk=50.0, pixel_std_px=0.5,
+                               use_encoders=True, encoder_residual=residual)
+        state = es.initial_state(p)
+        now = 0.5
+        capture = now - latency
+        es.step(p, state, pixels_of(r, P0 + V_B * capture, capture),
+                es.checked_encoders(P0 + V_B * now, V_B, np.eye(3).reshape(9)), now)
+        np.testing.assert_allclose(state["p_Cl"], P0 + V_B * now, atol=1e-6)
+        np.testing.assert_allclose(state["v_Cl"], V_B, atol=1e-9)
