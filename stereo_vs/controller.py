@@ -264,6 +264,8 @@ def controller_elements(scenario: Scenario):
             rig, m, period_s=h, q_jerk=e.ekf_q_jerk, pixel_std_px=ekf_pixel_std_px(scenario),
             gate_probability=e.ekf_gate_probability, history_s=ekf_history_s(scenario),
             use_encoders=(m == "end_effector"),
+            encoder_residual=(e.ekf_encoder_prediction == "residual" or (
+                e.ekf_encoder_prediction == "verified" and c.orientation == "prior")),
             encoder_model=EncoderModel(position_random_walk=e.ekf_encoder_position_random_walk),
             domain=camera,
             reinit_keeps_rates=e.ekf_reinit_keeps_rates,
