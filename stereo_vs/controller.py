@@ -232,7 +232,8 @@ def controller_elements(scenario: Scenario):
             e.orientation_jumps_to_restart, prior_R_ClB(scenario),
             history_size=int(round(e.orientation_history_s / h)),
             jump_test=e.orientation_jump_test,
-            jump_level_ratio=e.orientation_jump_level_ratio),
+            jump_level_ratio=e.orientation_jump_level_ratio,
+            fit=e.orientation_fit, affine_ridge_m=e.orientation_affine_ridge_m),
         estimators={m: estimator_step.EstimatorParams(
             rig, m, period_s=h, q_jerk=e.ekf_q_jerk, pixel_std_px=ekf_pixel_std_px(scenario),
             gate_probability=e.ekf_gate_probability, use_encoders=(m == "end_effector"),
@@ -286,13 +287,15 @@ def _fields(params, **renamed) -> dict:
             for f in dataclasses.fields(params)}
 
 
-def _add(builder, name, system, signals, prefix=""):
+def _add(builder, name, system, signals, prefix="", sources=None):
     """Adds ``system``, connects each of its inputs to the signal of the same name (``prefix``
-    first: a marker's own signals), and publishes its outputs as signals under ``prefix``."""
+    first: a marker's own signals; ``sources`` maps an input's name to another signal's), and
+    publishes its outputs as signals under ``prefix``."""
     system = builder.AddNamedSystem(name, system)
     for i in range(system.num_input_ports()):
         port = system.get_input_port(i)
-        source = signals.get(prefix + port.get_name(), signals.get(port.get_name()))
+        wanted = (sources or {}).get(port.get_name(), port.get_name())
+        source = signals.get(prefix + wanted, signals.get(wanted))
         if source is not None:
             builder.Connect(source, port)
     for i in range(system.num_output_ports()):
@@ -318,11 +321,15 @@ def build_diagram(e: ControllerElements):
              OrientationEstimator(**_fields(e.orientation), period_s=h), signals)
     else:  # controller.orientation: prior, no Kabsch updates
         prior = orientation_step.initial_state(e.orientation)
-        for name in ("R_ClB", "orientation_status"):
+        for name in ("R_ClB", "orientation_status", "A_ClB"):
             signals[name] = _add(builder, f"prior_{name}", ConstantVectorSource(prior[name]),
                                  {}).get_output_port()
+    # The visual Jacobian, the end-effector EKF's prediction and the target's standoff use
+    # the fit's map A_ClB (R_ClB itself with the rotation fit; stereo_vs.vision.affine_fit).
+    uses_map = {"R_ClB": "A_ClB"}
     ekf = {m: _add(builder, f"estimator_{m}", VisualStateEstimator(
-        e.rig, m, params=e.estimators[m]), signals, f"{m}.") for m in measurement.MARKERS}
+        e.rig, m, params=e.estimators[m]), signals, f"{m}.", uses_map)
+        for m in measurement.MARKERS}
     for m in measurement.MARKERS:
         signals[f"{m}_estimate_status"] = signals[f"{m}.estimate_status"]
         inputs[measurement.port_name(m)] = [ekf[m].GetInputPort(measurement.port_name(m))]
@@ -330,7 +337,8 @@ def build_diagram(e: ControllerElements):
 
     # The 3D visual space (eqs. 2-8) of both markers, the target's standoff, J_s (eqs. 12-13).
     if e.desired_offset_B is not None:
-        _add(builder, "target_offset", TargetOffset(e.desired_offset_B), signals, "target.")
+        _add(builder, "target_offset", TargetOffset(e.desired_offset_B), signals, "target.",
+             uses_map)
         signals["target.p_Cl"] = signals["target.p_Cl_desired"]
     for m in measurement.MARKERS:
         _add(builder, f"virtual_camera_{m}", VirtualCompositeCamera(e.camera), signals, f"{m}.")
@@ -341,7 +349,8 @@ def build_diagram(e: ControllerElements):
     if not e.acceleration_feedforward:
         signals["Xddot_s_desired"] = _add(builder, "no_acceleration_feedforward",
                                           ConstantVectorSource(np.zeros(3)), {}).get_output_port()
-    _add(builder, "visual_jacobian", VisualJacobian(e.camera, n_joints=3), signals)
+    _add(builder, "visual_jacobian", VisualJacobian(
+        e.camera, n_joints=3, affine=e.orientation.fit == "affine"), signals, sources=uses_map)
 
     # Servo: the servoed joints, supervisor, sliding-mode reference (eqs. 19-25), adaptive law
     # (eqs. 26-27), wrist hold, constraint forces (Section IV), torque output. The supervisor

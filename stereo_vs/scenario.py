@@ -43,6 +43,7 @@ SCENARIO_DIR = Path(next(iter(importlib.import_module("stereo_vs.diagrams").__pa
 CAMERA_KINDS = ("pinhole", "rendered")
 CONTROLLER_BUILDS = ("diagram", "fused")
 ORIENTATION_JUMP_TESTS = ("increment", "absolute")
+ORIENTATION_FITS = ("rotation", "affine")
 ORIENTATION_MODES = ("prior", "online")
 TARGET_KINDS = ("static", "circle", "waypoints", "random_path", "sliders")
 OBSTACLE_SHAPES = ("box", "sphere", "cylinder")
@@ -454,6 +455,14 @@ class EstimationConfig:
     # "increment" also suspects a pair whose residual is above this many times the window's
     # residual level (a slow rig move, over many frames).
     orientation_jump_level_ratio: float = num(4.0, "", "(0, 1000]")
+    # The window's fit (stereo_vs/vision/affine_fit.py): "affine", p_Cl ~ A p_B + t, whose A
+    # the visual Jacobian, the end-effector EKF and the target standoff use in place of R_ClB
+    # (it absorbs focal, principal-point and baseline errors; R_ClB is its rotation part);
+    # "rotation", the Kabsch rotation (eq. 15, the faithful fit).
+    orientation_fit: str = choice("rotation", ORIENTATION_FITS)
+    # "affine": along a direction the window's pairs spread less than this, A keeps the
+    # Kabsch rotation (a planar path does not determine the map off its plane).
+    orientation_affine_ridge_m: float = num(0.01, "m", "[0, 10]")
 
 
 @dataclasses.dataclass

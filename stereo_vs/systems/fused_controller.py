@@ -132,10 +132,12 @@ class FusedController(LeafSystem):
         value.set_value(self._e.kinematics.evaluate(self._q.Eval(context), self._v.Eval(context)))
 
     def _R_VB_of(self, R_ClB) -> np.ndarray:
-        """R_VB = R_VCl R_ClB (checked to be a rotation) once per change of the estimate."""
+        """R_VB = R_VCl R_ClB (checked to be a rotation; with the affine fit R_ClB is its map
+        A_ClB, checked to be a camera's) once per change of the estimate."""
         key = R_ClB.tobytes()
         if key != self._R_VB_key:
-            self._R_VB = vc.rotation_VB(self._e.camera, R_ClB.reshape(3, 3))
+            self._R_VB = vc.rotation_VB(self._e.camera, R_ClB.reshape(3, 3),
+                                        self._e.orientation.fit == "affine")
             self._R_VB_key = key
         return self._R_VB
 
@@ -144,7 +146,7 @@ class FusedController(LeafSystem):
         """Views of the groups ``indices`` in ``discrete_state`` (writes go to the state)."""
         return {name: discrete_state.get_mutable_value(i) for name, i in indices.items()}
 
-    def _chain(self, now, R_ClB, ekf, mode, x_ref, v, kin):
+    def _chain(self, now, A_ClB, ekf, mode, x_ref, v, kin):
         """The Diagram's feedthrough chain from the pre-update state: the reference inputs and
         the reference (eqs. 2-13, 19-25)."""
         e = self._e
@@ -152,7 +154,7 @@ class FusedController(LeafSystem):
         for m in MARKERS:
             p_Cl = ekf[m]["p_Cl"]
             if m == "target" and e.desired_offset_B is not None:
-                p_Cl = offset_point(p_Cl, R_ClB, e.desired_offset_B)
+                p_Cl = offset_point(p_Cl, A_ClB, e.desired_offset_B)
             X_V = vc.reorient(e.camera.R_VCl, p_Cl)  # eq. 2
             Xdot_V = vc.reorient(e.camera.R_VCl, ekf[m]["v_Cl"])
             if m == "target" and e.acceleration_feedforward:
@@ -165,20 +167,20 @@ class FusedController(LeafSystem):
         _, _, X_sd, Xdot_sd, Xddot_sd = visual["target"]
         n = e.kinematics.servoed.size
         _, J_s, Jdot_s = vc.visual_jacobians(
-            e.camera, X_V, Xdot_V, self._R_VB_of(R_ClB), kin[6:6 + 3 * n].reshape(3, n),
+            e.camera, X_V, Xdot_V, self._R_VB_of(A_ClB), kin[6:6 + 3 * n].reshape(3, n),
             kin[6 + 3 * n:].reshape(3, n))  # eqs. 12, 13 and d/dt eq. 13
         u = rs.ReferenceInputs(X_s, Xdot_s, X_sd, Xdot_sd,
                                Xddot_sd if e.acceleration_feedforward else _ZERO3,
                                J_s.reshape(-1), Jdot_s.reshape(-1), v[:3], mode)
         return u, rs.evaluate(e.reference, x_ref, u, now)
 
-    def _classical_reference(self, now, q, u, R_ClB, ekf, kin, state):
+    def _classical_reference(self, now, q, u, R_ClB, A_ClB, ekf, kin, state):
         """The classical method's reference (controller.method), from the pre-update state
         like the Diagram's ``classical_reference``."""
         e = self._e
         p_target = ekf["target"]["p_Cl"]
         if e.desired_offset_B is not None:
-            p_target = offset_point(p_target, R_ClB, e.desired_offset_B)
+            p_target = offset_point(p_target, A_ClB, e.desired_offset_B)
         n = 3 * e.kinematics.servoed.size
         c_in = cs.ClassicalInputs(
             q[:3], u.qdot, kin[6:6 + n], kin[6 + n:], R_ClB, p_target, ekf["target"]["v_Cl"],
@@ -193,7 +195,7 @@ class FusedController(LeafSystem):
         ekf = {m: {name: xd.get_value(self._ekf[m][name]) for name in ("p_Cl", "v_Cl", "a_Cl")}
                for m in MARKERS}
         q, v = self._q.Eval(context), self._v.Eval(context)
-        u, r = self._chain(context.get_time(), xd.get_value(self._orient["R_ClB"]), ekf,
+        u, r = self._chain(context.get_time(), xd.get_value(self._orient["A_ClB"]), ekf,
                            xd.get_value(self._sup["mode"]), xd.get_value(self._ref), v,
                            self._kinematics.Eval(context))
         discrete_state.get_mutable_value(self._ref)[:] = rs.initialized(r, context.get_time())
@@ -239,6 +241,7 @@ class FusedController(LeafSystem):
         # into the same copy, perhaps before this one: its outputs are read from the Context.
         xd = context.get_discrete_state()
         R_ClB = xd.get_value(self._orient["R_ClB"])
+        A_ClB = xd.get_value(self._orient["A_ClB"])  # the fit's map (R_ClB for a rotation)
         orientation_status = xd.get_value(self._orient["orientation_status"])
         ekf = {m: self._mutable(discrete_state, self._ekf[m]) for m in MARKERS}
         sup = self._mutable(discrete_state, self._sup)
@@ -252,12 +255,12 @@ class FusedController(LeafSystem):
         torque_status = torque["torque_status"].copy()
 
         # The feedthrough chain (as in the Diagram), then each element's update.
-        u, r = self._chain(now, R_ClB, ekf, mode, x_ref, v, kin)
+        u, r = self._chain(now, A_ClB, ekf, mode, x_ref, v, kin)
         if e.classical is None:
             a_in = sv.AdaptiveInputs(q[:3], v[:3], r.qr_dot, r.qr_ddot, r.S_q, mode)
         else:  # computed torque through eq. (26) (classical_step)
             classical = self._mutable(discrete_state, self._classical)
-            c_out = self._classical_reference(now, q, u, R_ClB, ekf, kin, classical)
+            c_out = self._classical_reference(now, q, u, R_ClB, A_ClB, ekf, kin, classical)
             a_in = sv.AdaptiveInputs(q[:3], v[:3], c_out.qr_dot, c_out.qr_ddot, c_out.S_q,
                                      mode)
         a_out = sv.adaptive_evaluate(e.adaptive, adaptive, a_in, now)
@@ -268,7 +271,7 @@ class FusedController(LeafSystem):
         for m in MARKERS:
             encoders = None
             if e.estimators[m].use_encoders:
-                encoders = es.checked_encoders(kin[:3], kin[3:6], R_ClB)
+                encoders = es.checked_encoders(kin[:3], kin[3:6], A_ClB)
             es.step(e.estimators[m], ekf[m], self._pixels[m].Eval(context), encoders, now)
         ss.step(e.supervisor, sup, statuses[0], statuses[1], orientation_status, torque_status,
                 now)

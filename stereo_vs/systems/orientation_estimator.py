@@ -38,13 +38,18 @@ class OrientationEstimator(LeafSystem):
         output_ports:
         - R_ClB
         - orientation_status
+        - A_ClB
 
     Inputs: ``p_BP`` (3) [m], the marker in the base B by forward kinematics;
     ``p_Cl_end_effector`` (3) [m] and ``triangulation_status`` (3, the
     :class:`~stereo_vs.systems.triangulator.StereoTriangulator` layout) from the
     triangulator. Outputs (state output ports): ``R_ClB`` (9, row-major), the prior until
     the first accepted fit; ``orientation_status`` (5): ``[valid, residual_rms_m,
-    points_in_window, restart_count, reason_code]`` with :class:`OrientationReason` codes.
+    points_in_window, restart_count, reason_code]`` with :class:`OrientationReason` codes;
+    ``A_ClB`` (9, row-major), the map the controller uses in place of R_ClB: the Kabsch
+    rotation itself with ``fit = "rotation"`` (eq. 15), the affine fit's linear part with
+    ``fit = "affine"`` (``R_ClB`` is then its rotation part; see
+    :mod:`~stereo_vs.vision.orientation_step`).
 
     Timing: a periodic discrete update every ``period_s`` (the controller's 1 ms tick, offset
     0: on the same grid as every other controller update, so the Kabsch update never runs in
@@ -82,6 +87,8 @@ class OrientationEstimator(LeafSystem):
         history_size: int = 0,
         jump_test: str = "absolute",
         jump_level_ratio: float = 4.0,
+        fit: str = "rotation",
+        affine_ridge_m: float = 0.01,
     ):
         super().__init__()
         if not period_s > 0.0:
@@ -89,7 +96,7 @@ class OrientationEstimator(LeafSystem):
         self._params = os_.OrientationParams(window_size, min_spread_m, residual_jump_m,
                                              jumps_to_restart, prior_R_ClB, min_points,
                                              history_size, jump_test,
-                                             jump_level_ratio)
+                                             jump_level_ratio, fit, affine_ridge_m)
         self._p_B = self.DeclareVectorInputPort("p_BP", 3)
         self._p_Cl = self.DeclareVectorInputPort("p_Cl_end_effector", 3)
         self._triangulation = self.DeclareVectorInputPort(
@@ -99,6 +106,7 @@ class OrientationEstimator(LeafSystem):
                         for name, value in os_.initial_state(self._params).items()}
         self.DeclareStateOutputPort("R_ClB", self._groups["R_ClB"])
         self.DeclareStateOutputPort("orientation_status", self._groups["orientation_status"])
+        self.DeclareStateOutputPort("A_ClB", self._groups["A_ClB"])
         self.DeclarePeriodicDiscreteUpdateEvent(
             period_sec=period_s, offset_sec=0.0, update=self._update
         )

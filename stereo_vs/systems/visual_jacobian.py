@@ -45,14 +45,17 @@ class VisualJacobian(LeafSystem):
     at the instant the estimator updates it, ``J_s`` jumps and ``Jdot_s`` does not see it.
     Stateless, direct feedthrough: the three outputs come from one cached evaluation per
     change of the inputs; ``R_ClB`` is checked to be a rotation once per change (ValueError).
+    With ``affine`` the ``R_ClB`` input carries the affine fit's map A_ClB instead (the
+    orientation estimator's ``A_ClB`` output), checked to be a camera's map.
     """
 
-    def __init__(self, camera: vc.VirtualCamera, n_joints: int = 3):
+    def __init__(self, camera: vc.VirtualCamera, n_joints: int = 3, affine: bool = False):
         super().__init__()
         if int(n_joints) != n_joints or n_joints < 1:
             raise ValueError(f"n_joints must be a positive integer, got {n_joints}")
         self._camera = camera
         self._n = int(n_joints)
+        self._affine = bool(affine)
         self._X_V = self.DeclareVectorInputPort("X_V", 3)
         self._Xdot_V = self.DeclareVectorInputPort("Xdot_V", 3)
         self._R_ClB = self.DeclareVectorInputPort("R_ClB", 9)
@@ -82,7 +85,8 @@ class VisualJacobian(LeafSystem):
             )
 
     def _calc_R_VB(self, context, value):
-        value.set_value(vc.rotation_VB(self._camera, self._R_ClB.Eval(context).reshape(3, 3)))
+        value.set_value(vc.rotation_VB(self._camera, self._R_ClB.Eval(context).reshape(3, 3),
+                                       self._affine))
 
     def _calc_jacobians(self, context, value):
         J_img, J_s, Jdot_s = vc.visual_jacobians(

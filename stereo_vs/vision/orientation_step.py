@@ -31,6 +31,14 @@ Two improvements beside the faithful detector (issue 11 item 3; docs/architectur
   along the path. A sudden move shifts every later residual at once against the last pair
   taken before it (a); a slow move, over many frames, shows in (b) once it is large against
   the calibration's level.
+
+A third, ``fit = "affine"`` (``"rotation"``, eq. 15, is the faithful one): the window is fitted
+by :func:`stereo_vs.vision.affine_fit.fit_affine_ClB`, ``p_Cl ~ A_ClB p_B + p_ClB``, which
+absorbs the calibration error, and the residuals of both rig-move tests are the affine map's.
+The state ``A_ClB`` is the map the controller uses in place of R_ClB (the visual Jacobian,
+the end-effector EKF's prediction, the target's standoff); ``R_ClB`` is its rotation part
+(:func:`~stereo_vs.vision.affine_fit.rotation_part`). With ``"rotation"`` both are the Kabsch
+rotation.
 """
 
 from __future__ import annotations
@@ -40,7 +48,7 @@ import enum
 
 import numpy as np
 
-from stereo_vs.vision import kabsch, projection
+from stereo_vs.vision import affine_fit, kabsch, projection
 
 
 class OrientationReason(enum.IntEnum):
@@ -68,10 +76,12 @@ _SAMPLE = 4  # one row of the history: [time (s), p_B (3)]
 
 #: The rig-move tests (module docstring).
 JUMP_TESTS = ("absolute", "increment")
+#: The window fits (module docstring).
+FITS = ("rotation", "affine")
 
 #: The state groups, in the order a Drake shell declares them.
 STATE_GROUPS = ("window", "suspects", "book", "R_ClB", "p_ClB", "orientation_status",
-                "history")
+                "history", "A_ClB")
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -87,6 +97,8 @@ class OrientationParams:
     history_size: int = 0  # ticks of p_B history (0: pair with the current tick's p_B)
     jump_test: str = "absolute"  # one of JUMP_TESTS (module docstring)
     jump_level_ratio: float = 4.0  # "increment": the absolute test's floor over the level
+    fit: str = "rotation"  # one of FITS (module docstring)
+    affine_ridge_m: float = 0.01  # "affine": the spread below which the rotation is kept [m]
 
     def __post_init__(self):
         if int(self.min_points) != self.min_points or self.min_points < 3:
@@ -107,6 +119,10 @@ class OrientationParams:
             raise ValueError(f"history_size must be an integer >= 0, got {self.history_size}")
         if not self.jump_level_ratio > 0.0:
             raise ValueError(f"jump_level_ratio must be > 0, got {self.jump_level_ratio}")
+        if self.fit not in FITS:
+            raise ValueError(f"fit must be one of {FITS}, got {self.fit!r}")
+        if not self.affine_ridge_m >= 0.0:
+            raise ValueError(f"affine_ridge_m must be >= 0, got {self.affine_ridge_m}")
         if self.jump_test not in JUMP_TESTS:
             raise ValueError(f"jump_test must be one of {JUMP_TESTS}, got {self.jump_test!r}")
         for name in ("window_size", "min_points", "jumps_to_restart", "history_size"):
@@ -122,7 +138,8 @@ def initial_state(p: OrientationParams) -> dict[str, np.ndarray]:
     return {"window": np.zeros(p.window_size * _PAIR),
             "suspects": np.zeros(p.jumps_to_restart * _PAIR), "book": book,
             "R_ClB": p.prior_R_ClB.reshape(9).copy(), "p_ClB": np.zeros(3),
-            "orientation_status": status, "history": _initial_history(p)}
+            "orientation_status": status, "history": _initial_history(p),
+            "A_ClB": p.prior_R_ClB.reshape(9).copy()}
 
 
 def _initial_history(p: OrientationParams) -> np.ndarray:
@@ -180,7 +197,10 @@ def step(p: OrientationParams, state: dict, p_B, p_Cl, triangulation_status) -> 
 
     fit_ok = bool(status[STATUS_VALID] > 0.5)
     residual_m = 0.0
-    if fit_ok:
+    A_ClB = state["A_ClB"].reshape(3, 3)  # the fit's map (R_ClB for the rotation fit)
+    if fit_ok and p.fit == "affine":
+        residual_m = affine_fit.affine_residuals(A_ClB, state["p_ClB"], pair[:3], pair[3:])
+    elif fit_ok:
         fit = kabsch.KabschResult(
             R_ClB=state["R_ClB"].reshape(3, 3), p_ClB=state["p_ClB"].copy(),
             residual_rms_m=float(status[STATUS_RESIDUAL_RMS_M]), singular_values=np.zeros(3),
@@ -190,7 +210,7 @@ def step(p: OrientationParams, state: dict, p_B, p_Cl, triangulation_status) -> 
     if suspect and p.jump_test == "increment" and book[_COUNT] > 0:
         last = window[int(book[_HEAD] - 1) % p.window_size]
         level = max(float(np.sqrt(book[_LEVEL_MS])), float(status[STATUS_RESIDUAL_RMS_M]))
-        suspect = (increment_residual(fit.R_ClB, pair, last) > p.residual_jump_m
+        suspect = (increment_residual(A_ClB, pair, last) > p.residual_jump_m
                    or residual_m > p.jump_level_ratio * level)
     if suspect:
         suspects = state["suspects"].reshape(-1, _PAIR)
@@ -226,25 +246,33 @@ def step(p: OrientationParams, state: dict, p_B, p_Cl, triangulation_status) -> 
 
 
 def increment_residual(R_ClB, pair, last) -> float:
-    """``|R_ClB (p_B - p_B,last) - (p_Cl - p_Cl,last)|`` [m]: how much the rigid fit's
-    residual changed between the pair ``last`` and ``pair`` (rows [p_B, p_Cl])."""
+    """``|R_ClB (p_B - p_B,last) - (p_Cl - p_Cl,last)|`` [m]: how much the fit's residual
+    changed between the pair ``last`` and ``pair`` (rows [p_B, p_Cl]); ``R_ClB`` is the fit's
+    map (A_ClB for the affine fit)."""
     d = np.asarray(pair, float) - np.asarray(last, float)
     return float(np.linalg.norm(np.asarray(R_ClB) @ d[:3] - d[3:]))
 
 
 def _refit(p, state, window):
-    """Refits eq. 15 on the filled rows; updates the status and the estimate in place."""
+    """Refits eq. 15 (or the affine map) on the filled rows; updates the status and the
+    estimate in place."""
     status = state["orientation_status"]
     count = int(state["book"][_COUNT])
     if count < p.min_points:
         status[STATUS_REASON] = OrientationReason.TOO_FEW_POINTS
         return
     rows = window[:count]
-    result = kabsch.kabsch_R_ClB(rows[:, :3], rows[:, 3:], min_spread_m=p.min_spread_m)
+    if p.fit == "affine":
+        result = affine_fit.fit_affine_ClB(rows[:, :3], rows[:, 3:], p.min_spread_m,
+                                           p.affine_ridge_m)
+    else:
+        result = kabsch.kabsch_R_ClB(rows[:, :3], rows[:, 3:], min_spread_m=p.min_spread_m)
     if not result.ok:
         status[STATUS_REASON] = OrientationReason.DEGENERATE
         return
     state["R_ClB"][:] = np.asarray(result.R_ClB).reshape(9)
+    A_ClB = result.A_ClB if p.fit == "affine" else result.R_ClB
+    state["A_ClB"][:] = np.asarray(A_ClB).reshape(9)
     state["p_ClB"][:] = result.p_ClB
     status[STATUS_VALID] = 1.0
     status[STATUS_RESIDUAL_RMS_M] = result.residual_rms_m

@@ -30,6 +30,7 @@ import math
 
 import numpy as np
 
+from stereo_vs.vision.affine_fit import require_camera_map
 from stereo_vs.vision.projection import MAX_COORDINATE_M, as_point_batch, require_rotation
 
 
@@ -171,9 +172,12 @@ def J_alpha(camera: VirtualCamera, X_V) -> np.ndarray:
     return camera.fb * J_v(camera, X_V)
 
 
-def rotation_VB(camera: VirtualCamera, R_ClB) -> np.ndarray:
+def rotation_VB(camera: VirtualCamera, R_ClB, affine: bool = False) -> np.ndarray:
     """``R_VB = R_VCl R_ClB``: base-frame coordinates -> V (eqs. 2 and 12); ``R_ClB`` is
-    checked to be a rotation (ValueError otherwise)."""
+    checked to be a rotation (ValueError otherwise). With ``affine``, ``R_ClB`` is the affine
+    fit's map A_ClB (stereo_vs.vision.affine_fit), checked to be a camera's map instead."""
+    if affine:
+        return camera.R_VCl @ require_camera_map(R_ClB, "A_ClB")
     return camera.R_VCl @ require_rotation(R_ClB, "R_ClB")
 
 
