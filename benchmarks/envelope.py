@@ -49,9 +49,11 @@ QUICK_DURATION_S = 2.0
 DIVERGED_MM = 300.0
 PEAK_RATIO = 1.5  # issue 11 item 5: adaptive at least 1.5x lower peak error after the attach
 
-VGA = ["cameras.left={fx: 600.0, fy: 600.0, cx: 320.0, cy: 240.0, width: 640, height: 480}",
-       "cameras.right={fx: 600.0, fy: 600.0, cx: 320.0, cy: 240.0, width: 640, height: 480}",
-       "cameras.baseline_m=0.3", "cameras.vergence_deg=0.0"]
+# Field by field: a section (cameras.left) cannot be set whole with --set.
+VGA = [f"cameras.{side}.{key}={value}" for side in ("left", "right")
+       for key, value in (("fx", 600.0), ("fy", 600.0), ("cx", 320.0), ("cy", 240.0),
+                          ("width", 640), ("height", 480))] + [
+    "cameras.baseline_m=0.3", "cameras.vergence_deg=0.0"]
 NO_INTEGRAL = ["controller.gains.K1=[0, 0, 0]", "controller.gains.K2=[0, 0, 0]"]
 NO_ADAPT = ["controller.gains.adapt=false"]
 

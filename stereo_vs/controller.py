@@ -238,6 +238,7 @@ def controller_elements(scenario: Scenario):
             rig, m, period_s=h, q_jerk=e.ekf_q_jerk, pixel_std_px=ekf_pixel_std_px(scenario),
             gate_probability=e.ekf_gate_probability, use_encoders=(m == "end_effector"),
             encoder_model=EncoderModel(position_random_walk=e.ekf_encoder_position_random_walk),
+            model_error_px=e.ekf_model_error_px,
         ) for m in measurement.MARKERS},
         desired_offset_B=(np.asarray(c.desired_offset_B, float)
                           if np.any(np.asarray(c.desired_offset_B) != 0.0) else None),

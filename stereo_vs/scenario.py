@@ -437,6 +437,10 @@ class EstimationConfig:
     # before). 5/3 keeps the shipped 0.5 px at the shipped 0.3 px noise (docs/tuning.md).
     ekf_pixel_std_per_noise_px: float = num(5.0 / 3.0, "", "[0, 100]")
     ekf_gate_probability: float = num(0.999, "", "[0.5, 0.999999]")
+    # A frame the gate refuses is tried once more with this model error added to the pixel
+    # noise (in quadrature): a coarse calibration's rays miss each other by a few pixels on a
+    # toed-in rig, a rig move's frames by hundreds (docs/tuning.md; 0: no retry).
+    ekf_model_error_px: float = num(2.0, "px", "[0, 100]")
     # The end-effector EKF predicts from the encoders; its position offset random walk
     # stands for the error of R_ClB hat times the arm's speed (EncoderModel).
     ekf_encoder_position_random_walk: float = num(1e-4, "m^2/s", "[1e-09, 1]")
@@ -459,7 +463,7 @@ class EstimationConfig:
     # the visual Jacobian, the end-effector EKF and the target standoff use in place of R_ClB
     # (it absorbs focal, principal-point and baseline errors; R_ClB is its rotation part);
     # "rotation", the Kabsch rotation (eq. 15, the faithful fit).
-    orientation_fit: str = choice("rotation", ORIENTATION_FITS)
+    orientation_fit: str = choice("affine", ORIENTATION_FITS)
     # "affine": along a direction the window's pairs spread less than this, A keeps the
     # Kabsch rotation (a planar path does not determine the map off its plane).
     orientation_affine_ridge_m: float = num(0.01, "m", "[0, 10]")

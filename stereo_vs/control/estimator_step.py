@@ -88,6 +88,10 @@ class EstimatorParams:
     coast_after_s: float = 0.1
     coast_rate_stds: tuple[float, float] = (1.0, 10.0)
     max_pair_skew_s: float = 0.015
+    # A measurement the gate refuses at pixel_std_px is tried once more at
+    # sqrt(pixel_std_px^2 + model_error_px^2): a mis-calibrated rig's rays miss each other by
+    # a few pixels (docs/tuning.md, "Calibration errors"), a rig move by hundreds. 0: no retry.
+    model_error_px: float = 0.0
 
     def __post_init__(self):
         measurement.port_name(self.marker)  # raises on an unknown marker
@@ -97,6 +101,8 @@ class EstimatorParams:
             raise ValueError(f"history_s must be >= period_s; got {self.history_s}")
         if not self.pixel_std_px > 0.0:
             raise ValueError(f"pixel_std_px must be > 0; got {self.pixel_std_px}")
+        if not self.model_error_px >= 0.0:
+            raise ValueError(f"model_error_px must be >= 0; got {self.model_error_px}")
         if not self.q_jerk >= 0.0:
             raise ValueError(f"q_jerk must be >= 0; got {self.q_jerk}")
         if not self.stale_after_s > 0.0 or self.max_consecutive_rejections < 1:
@@ -106,6 +112,8 @@ class EstimatorParams:
         slots = int(math.ceil(self.history_s / self.period_s - 1e-9)) + 1
         F = ekf.transition(self.period_s)
         for name, value in (("slots", slots), ("pixel_var", float(self.pixel_std_px) ** 2),
+                            ("retry_var", float(self.pixel_std_px) ** 2
+                             + float(self.model_error_px) ** 2),
                             ("F", F), ("F_T", F.T.copy()),
                             ("Q", ekf.process_noise(self.period_s, self.q_jerk))):
             object.__setattr__(self, name, value)
@@ -260,6 +268,11 @@ def _apply(p, cameras, pixels, capture_time, meta, history):
         history, capture_time, np.concatenate(z), used, p.rig, p.pixel_var, p.q_jerk,
         p.gate_probability, p.encoder_model if p.use_encoders else None,
     )
+    if p.model_error_px > 0.0 and out.result is not None and not out.result.accepted:
+        out = ekf.apply_at_capture_time(  # the rig's model error added (EstimatorParams)
+            history, capture_time, np.concatenate(z), used, p.rig, p.retry_var, p.q_jerk,
+            p.gate_probability, p.encoder_model if p.use_encoders else None,
+        )
     if out.result is None or out.result.nis == math.inf:  # too old, or behind a camera
         meta[_DROPPED] += 1.0
         return
