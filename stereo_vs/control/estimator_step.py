@@ -89,8 +89,9 @@ class EstimatorParams:
     coast_rate_stds: tuple[float, float] = (1.0, 10.0)
     max_pair_skew_s: float = 0.015
     # A measurement the gate refuses at pixel_std_px is tried once more at
-    # sqrt(pixel_std_px^2 + model_error_px^2): a mis-calibrated rig's rays miss each other by
-    # a few pixels (docs/tuning.md, "Calibration errors"), a rig move by hundreds. 0: no retry.
+    # sqrt(pixel_std_px^2 + model_error_px^2), unless the frame before it was refused too: a
+    # mis-calibrated rig's rays miss each other by a few pixels (docs/tuning.md, "Calibration
+    # errors"), a rig move's frames by hundreds, frame after frame. 0: no retry.
     model_error_px: float = 0.0
 
     def __post_init__(self):
@@ -268,7 +269,8 @@ def _apply(p, cameras, pixels, capture_time, meta, history):
         history, capture_time, np.concatenate(z), used, p.rig, p.pixel_var, p.q_jerk,
         p.gate_probability, p.encoder_model if p.use_encoders else None,
     )
-    if p.model_error_px > 0.0 and out.result is not None and not out.result.accepted:
+    if (p.model_error_px > 0.0 and out.result is not None and not out.result.accepted
+            and meta[_CONSECUTIVE_REJECTIONS] == 0.0):  # not within a run: that is a jump
         out = ekf.apply_at_capture_time(  # the rig's model error added (EstimatorParams)
             history, capture_time, np.concatenate(z), used, p.rig, p.retry_var, p.q_jerk,
             p.gate_probability, p.encoder_model if p.use_encoders else None,
