@@ -43,6 +43,7 @@ SCENARIO_DIR = Path(next(iter(importlib.import_module("stereo_vs.diagrams").__pa
 CAMERA_KINDS = ("pinhole", "rendered")
 CONTROLLER_BUILDS = ("diagram", "fused")
 ORIENTATION_JUMP_TESTS = ("increment", "absolute")
+ORIENTATION_FITS = ("rotation", "affine")
 ORIENTATION_MODES = ("prior", "online")
 EKF_ENCODER_PREDICTIONS = ("verified", "driven", "residual")
 TARGET_KINDS = ("static", "circle", "waypoints", "random_path", "sliders")
@@ -450,6 +451,10 @@ class EstimationConfig:
     # velocity and acceleration estimates (False: restarts at rest; docs/tuning.md,
     # "paper_circle").
     ekf_reinit_keeps_rates: bool = flag(False)
+    # A frame the gate refuses is tried once more with this model error added to the pixel
+    # noise (in quadrature): a coarse calibration's rays miss each other by a few pixels on a
+    # toed-in rig, a rig move's frames by hundreds (docs/tuning.md; 0: no retry).
+    ekf_model_error_px: float = num(2.0, "px", "[0, 100]")
     # The end-effector EKF predicts from the encoders; its position offset random walk
     # stands for the error of R_ClB hat times the arm's speed (EncoderModel).
     ekf_encoder_position_random_walk: float = num(1e-4, "m^2/s", "[1e-09, 1]")
@@ -480,6 +485,14 @@ class EstimationConfig:
     # "increment" also suspects a pair whose residual is above this many times the window's
     # residual level (a slow rig move, over many frames).
     orientation_jump_level_ratio: float = num(4.0, "", "(0, 1000]")
+    # The window's fit (stereo_vs/vision/affine_fit.py): "affine", p_Cl ~ A p_B + t, whose A
+    # the visual Jacobian, the end-effector EKF and the target standoff use in place of R_ClB
+    # (it absorbs focal, principal-point and baseline errors; R_ClB is its rotation part);
+    # "rotation", the Kabsch rotation (eq. 15, the faithful fit).
+    orientation_fit: str = choice("affine", ORIENTATION_FITS)
+    # "affine": along a direction the window's pairs spread less than this, A keeps the
+    # Kabsch rotation (a planar path does not determine the map off its plane).
+    orientation_affine_ridge_m: float = num(0.01, "m", "[0, 10]")
 
 
 @dataclasses.dataclass
