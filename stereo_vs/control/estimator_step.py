@@ -312,16 +312,16 @@ def _apply(p, cameras, pixels, capture_time, meta, history):
             return
         z.append(ideal)
     used = (0 in cameras, 1 in cameras)
+    encoder_model = p.encoder_model if p.use_encoders and not p.encoder_residual else None
     out = ekf.apply_at_capture_time(
         history, capture_time, np.concatenate(z), used, p.rig, p.pixel_var, p.q_jerk,
-        p.gate_probability,
-        p.encoder_model if p.use_encoders and not p.encoder_residual else None,
+        p.gate_probability, encoder_model,
     )
     if (p.model_error_px > 0.0 and out.result is not None and not out.result.accepted
             and meta[_CONSECUTIVE_REJECTIONS] == 0.0):  # not within a run: that is a jump
         out = ekf.apply_at_capture_time(  # the rig's model error added (EstimatorParams)
             history, capture_time, np.concatenate(z), used, p.rig, p.retry_var, p.q_jerk,
-            p.gate_probability, p.encoder_model if p.use_encoders else None,
+            p.gate_probability, encoder_model,
         )
     if out.result is None or out.result.nis == math.inf:  # too old, or behind a camera
         meta[_DROPPED] += 1.0
