@@ -82,6 +82,11 @@ controller:
     K1: [8.0, 8.0, 8.0]
     K2: [10.0, 10.0, 10.0]
     desired_acceleration_feedforward: false
+    # Beside the faithful law (docs/tuning.md, "Reference limits"): |S_q| <= 0.5 rad/s per
+    # joint, the eq. (20) integrals held while it binds. Seeds 1-3: steady 2.25 / 1.82 /
+    # 2.31 mm either way; recovery after the rig moves 0.73 / 0.77 / 0.76 s against
+    # 0.98 / 0.98 / 1.06 s; saturated ticks 8.4-8.8 % against 8.9-9.6 %.
+    reference_speed_error_limit_rad_s: 0.5
   estimation:
     ekf_q_jerk: 50.0
     ekf_gate_probability: 0.99
