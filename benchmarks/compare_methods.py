@@ -1,6 +1,6 @@
 """The paper's method against the classical ones, through the sweep engine (issue 10, item 4).
 
-    python3 benchmarks/compare_methods.py [--workers 2] [--out out/compare_methods] [--quick]
+    python3 benchmarks/compare_methods.py [--workers 2] [--out DIR] [--quick | --full]
     python3 benchmarks/compare_methods.py --report-only      # docs from the existing sweeps
 
 Every method (``controller.method``: paper, stacked_ibvs, pbvs, broyden, paper_kinematic),
@@ -137,6 +137,12 @@ QUICK = Plan(methods=("paper", "pbvs"), seeds=(1,), knob_methods=("paper", "pbvs
              circle_window_s=0.5, knobs=(dataclasses.replace(KNOBS[0], values=(0.3, 1.0),
                                                              shown=("0.3", "1")),),
              reach_starts=1, reach_duration_s=1.0, reach_window_s=0.5)
+
+
+#: ``--full``: the issue's whole grid (every method and seed on every condition, both
+#: orientations in the reach): about 530 cases, some 2.5 hours on this 2-core machine.
+FULL = Plan(knob_methods=METHODS, knob_seeds=SEEDS, reach_orientations=ORIENTATIONS,
+            reach_methods=METHODS)
 
 
 #: The conditions every method runs with every seed.
@@ -618,15 +624,19 @@ def main(argv=None) -> int:
     parser.add_argument("--out", type=Path, help="sweep folders (default out/compare_methods)")
     parser.add_argument("--results", type=Path, help="default benchmarks/results")
     parser.add_argument("--docs", type=Path, help="default docs")
-    parser.add_argument("--quick", action="store_true", help="a smoke test (tiny grid)")
+    grid = parser.add_mutually_exclusive_group()
+    grid.add_argument("--quick", action="store_true", help="a smoke test (tiny grid)")
+    grid.add_argument("--full", action="store_true",
+                      help="every method and seed on every condition (about 530 cases)")
     parser.add_argument("--report-only", action="store_true", help="no new runs")
     args = parser.parse_args(argv)
-    plan = QUICK if args.quick else Plan()
+    plan = QUICK if args.quick else FULL if args.full else Plan()
     scratch = Path(tempfile.mkdtemp(prefix="compare_methods_")) if args.quick else None
     out = args.out or (scratch / "sweeps" if scratch else ROOT / "out" / "compare_methods")
     results = args.results or (scratch / "results" if scratch else ROOT / "benchmarks/results")
     docs = args.docs or (scratch / "docs" if scratch else ROOT / "docs")
-    command = "python3 benchmarks/compare_methods.py" + (" --quick" if args.quick else "")
+    command = "python3 benchmarks/compare_methods.py" + (
+        " --quick" if args.quick else " --full" if args.full else "")
     generate(plan, out, results, docs, args.workers, not args.report_only, command)
     print(f"results: {results / 'compare_methods.json'}; docs: {docs / 'benchmarks.md'}")
     return 0
