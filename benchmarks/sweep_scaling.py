@@ -47,7 +47,7 @@ TARGET_RATIO = 1.7
 
 def measure(spec: SweepSpec, workers: int, out: Path) -> dict:
     with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                      dashboard_address=None, silence_logs=40) as cluster, \
+                      dashboard_address=":0", silence_logs=40) as cluster, \
             Client(cluster) as client:
         summary = run_sweep(spec, out, client=client, progress=False)
     rows = pq.read_table(out / "results.parquet").to_pylist()

@@ -63,6 +63,10 @@ controller:
     ekf_q_jerk: 5.0
     ekf_gate_probability: 0.99
     orientation_min_spread_m: 0.015
+    # The faithful Kabsch fit (eq. 15), the re-estimation this scene shows. The affine fit
+    # (the schema's default) does not see this rig's slow 0.5 s turn as a move: no restart,
+    # steady 15.0 mm against 6.5 mm with the rigid fit (seed 1; docs/tuning.md).
+    orientation_fit: rotation
   virtual_camera:
     workspace_min_V: [-0.6, -0.6, 0.9]
     workspace_max_V: [0.6, 0.6, 2.8]

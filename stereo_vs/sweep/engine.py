@@ -225,7 +225,7 @@ def _client(workers: int | None, scheduler: str | None):
         except OSError as e:
             raise SweepError(f"cannot reach the Dask scheduler {scheduler}: {e}") from e
     cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, threads_per_worker=1,
-                           processes=True, dashboard_address=None,
+                           processes=True, dashboard_address=":0",  # a free port
                            silence_logs=logging.ERROR)
     return Client(cluster), cluster
 

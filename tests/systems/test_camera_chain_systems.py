@@ -151,7 +151,7 @@ def test_orientation_estimator_ports_and_rate():
     estimator = OrientationEstimator()
     assert port_table(estimator) == (
         {"p_BP": 3, "p_Cl_end_effector": 3, "triangulation_status": 3},
-        {"R_ClB": 9, "orientation_status": 5},
+        {"R_ClB": 9, "orientation_status": 5, "A_ClB": 9},
     )
     timing = estimator.GetUniquePeriodicDiscreteUpdateAttribute()
     assert timing.period_sec() == pytest.approx(0.001)  # the controller's tick
