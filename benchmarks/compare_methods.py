@@ -344,7 +344,8 @@ def gains(plan: Plan) -> dict:
         if m == "paper":
             g = c.gains
             out[m] = {"Kp": g.Kp, "K1": g.K1, "K2": g.K2, "kappa": g.kappa, "mu": g.mu,
-                      "Kd": g.Kd, "Gamma": g.Gamma}
+                      "Kd": g.Kd, "Gamma": g.Gamma,
+                      "reference_speed_error_limit_rad_s": g.reference_speed_error_limit_rad_s}
         else:
             k = c.classical
             out[m] = {"lambda": getattr(k, f"lambda_{m}"), "Kp": k.Kp, "Kv": k.Kv}
