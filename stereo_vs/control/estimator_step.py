@@ -21,7 +21,11 @@ import numpy as np
 from stereo_vs import measurement
 from stereo_vs.control import ekf
 from stereo_vs.vision import virtual_camera as vc
-from stereo_vs.vision.projection import StereoRig, undistort_pixels_checked
+from stereo_vs.vision.projection import (
+    MAX_COORDINATE_M,
+    StereoRig,
+    undistort_pixels_checked,
+)
 from stereo_vs.vision.triangulation import triangulate_stereo
 
 STATUS_FIELDS = (
@@ -224,6 +228,8 @@ def _predict_to(p, now, meta, history, encoders):
     meta[_HEAD] = head
     if not math.isfinite(x.sum() + P.sum()):  # any NaN or inf propagates into the sum
         _lose_lock(meta, history)
+    elif float(np.abs(x).max()) > MAX_COORDINATE_M:  # a diverged position, rate or
+        _lose_lock(meta, history)  # acceleration: no downstream formula accepts it
     elif p.domain is not None and not vc.in_domain(p.domain, x[ekf.POSITION]):
         _lose_lock(meta, history)  # predicted out of the virtual cameras' domain
 
@@ -327,9 +333,10 @@ def _apply(p, cameras, pixels, capture_time, meta, history):
         meta[_DROPPED] += 1.0
         return
     meta[_LAST_NIS] = min(out.result.nis, _NIS_CAP)
-    # Accepted by the gate and, with a domain, the corrected estimate still inside it.
-    accepted = out.result.accepted and (p.domain is None or vc.in_domain(
-        p.domain, out.history.x[int(meta[_HEAD])][ekf.POSITION]))
+    # Accepted by the gate, the corrected estimate plausible and, with a domain, inside it.
+    x_head = out.history.x[int(meta[_HEAD])]
+    accepted = (out.result.accepted and float(np.abs(x_head).max()) <= MAX_COORDINATE_M
+                and (p.domain is None or vc.in_domain(p.domain, x_head[ekf.POSITION])))
     if not accepted:
         meta[_REJECTED] += 1.0
         meta[_CONSECUTIVE_REJECTIONS] += 1.0

@@ -262,3 +262,23 @@ def test_force_sum_pushes_along_the_separating_direction_and_shares_its_bound():
     assert np.all(tau == 0.0) and status[fs.STATUS["ok"]] == 0.0
     tau, status = fs.evaluate(params, np.full(6, np.nan), v, lambda q, v: [])
     assert np.all(tau == 0.0) and status[fs.STATUS["ok"]] == 0.0
+
+
+def test_estimator_step_loses_the_lock_on_a_diverged_rate_instead_of_passing_it_on():
+    """A filter whose velocity diverged (paper_circle at a rig move went past 1e6 m/s) is
+    restarted, counted, and never outputs the value the virtual camera would refuse."""
+    r = rig()
+    p = es.EstimatorParams(r, "target", q_jerk=10.0, pixel_std_px=0.5)
+    state = es.initial_state(p)
+    truth = np.array([0.1, -0.05, 1.4])
+    for k in range(40):
+        es.step(p, state, pixels_of(r, truth, 0.030 * (k // 30)), None, k * H)
+    assert state["estimate_status"][es.STATUS_INDEX["valid"]] == 1.0
+    history = es.history_views(p, state["history"])
+    head = int(np.argmax(history.times))
+    history.x[head][3:6] = (2e6, 0.0, 0.0)  # finite, but no longer a velocity
+    es.step(p, state, pixels_of(r, truth, 0.030), None, 40 * H)
+    status = state["estimate_status"]
+    assert status[es.STATUS_INDEX["reinitialisation_count"]] == 1.0
+    assert status[es.STATUS_INDEX["valid"]] == 0.0
+    assert np.abs(np.concatenate([state["p_Cl"], state["v_Cl"], state["a_Cl"]])).max() < 1e3
